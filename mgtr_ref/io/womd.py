@@ -1,0 +1,78 @@
+"""File-level WOMD reading and writing: TFRecord framing plus the two record layouts.
+
+A file's layout (``Scenario`` protos or the older ``tf.Example``) is detected from its first
+record, unless given. Deviations from the paper: none (not part of the paper).
+"""
+from __future__ import annotations
+
+import os
+from typing import Iterable, Iterator, Literal
+
+from mgtr_ref.io.tfrecord import (RecordError, SkipReport, TFRecordWriter, iter_records,
+                                  warn_skipped)
+from mgtr_ref.io.womd_scenario import FieldError, decode_scenario, encode_scenario
+from mgtr_ref.io.womd_tf_example import decode_tf_example, is_tf_example
+from mgtr_ref.scenario import Scenario
+
+Layout = Literal["auto", "scenario", "tf_example"]
+
+
+def iter_scenarios(path: str | os.PathLike, layout: Layout = "auto",
+                   report: SkipReport | None = None) -> Iterator[Scenario]:
+    """Yield the scenarios of a WOMD TFRecord file, one record in memory at a time.
+
+    Raises ``RecordError`` (file, record index, byte offset, and the field where it applies) at
+    the first bad record. Passing a ``report`` opts in to skipping bad records instead: each is
+    noted in it, a warning says how many were skipped, and the good ones are still yielded.
+    """
+    decode = None
+    for record in iter_records(path, report):
+        if decode is None:
+            if layout == "auto":
+                layout = "tf_example" if is_tf_example(record.data) else "scenario"
+            decode = decode_tf_example if layout == "tf_example" else decode_scenario
+        try:
+            scenario = decode(record.data)
+        except FieldError as error:
+            failure = RecordError(path, record.index, record.offset, str(error))
+            if report is None:
+                raise failure from None
+            report.skipped.append(failure)
+            continue
+        if report is not None:
+            report.records_read += 1
+        yield scenario
+    if report is not None:
+        warn_skipped(report, path)
+
+
+def read_scenarios(path: str | os.PathLike, layout: Layout = "auto",
+                   report: SkipReport | None = None) -> list[Scenario]:
+    """All scenarios of a file as a list (see ``iter_scenarios``)."""
+    return list(iter_scenarios(path, layout, report))
+
+
+def read_scenario(path: str | os.PathLike, scenario_id: str | None = None) -> Scenario:
+    """One scenario of a file: the one with ``scenario_id``, or the first."""
+    for scenario in iter_scenarios(path):
+        if scenario_id is None or scenario.scenario_id == scenario_id:
+            return scenario
+    raise KeyError(f"{path}: no scenario with id {scenario_id!r}" if scenario_id
+                   else f"{path}: the file holds no scenario")
+
+
+def scenario_ids(path: str | os.PathLike) -> list[str]:
+    """The ids of every scenario in a file, in file order."""
+    return [s.scenario_id for s in iter_scenarios(path)]
+
+
+def write_scenarios(path: str | os.PathLike, scenarios: Iterable[Scenario]) -> int:
+    """Write scenarios as a WOMD ``Scenario`` TFRecord file; returns how many were written.
+
+    The file appears only once every scenario is written: on any error a file already at
+    ``path`` is left untouched and no partial file remains.
+    """
+    with TFRecordWriter(path) as writer:
+        for scenario in scenarios:
+            writer.write(encode_scenario(scenario))
+    return writer.num_records
