@@ -145,6 +145,9 @@ class TFRecordWriter:
 
     def close(self) -> None:
         self._stream.close()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self._tmp, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
         os.replace(self._tmp, self.path)
 
     def abort(self) -> None:

@@ -1,0 +1,124 @@
+"""The ``mgtr-ref`` command line.
+
+    mgtr-ref info FILE [--json]                      summarise every scenario of a TFRecord file
+    mgtr-ref show FILE [--scenario ID] --out PNG     draw one scenario in bird's-eye view
+
+``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
+stable contract for scripts):
+
+    scenario_id            str
+    num_steps              int   time steps (91 in WOMD)
+    current_time_index     int   (10 in WOMD)
+    tracks_per_type        {"TYPE_VEHICLE": int, "TYPE_PEDESTRIAN": int, "TYPE_CYCLIST": int,
+                            "TYPE_OTHER": int, "TYPE_UNSET": int}
+    sdc_track_index        int
+    tracks_to_predict      [{"track_index": int, "object_type": "TYPE_...",
+                             "difficulty": "NONE" | "LEVEL_1" | "LEVEL_2"}, ...]
+    map_features_per_type  {"lane", "road_line", "road_edge", "stop_sign", "crosswalk",
+                            "speed_bump", "driveway"} -> int
+    num_dynamic_map_states int   number of dynamic map states (steps with signal data)
+    has_lidar              bool  a LiDAR sweep (ours) or WOMD-LiDAR range images are present
+
+Errors (a missing file, a corrupt record) print one line naming the file, the record and its
+byte offset, and exit with status 2. Deviations from the paper: none (not part of the paper).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+
+from mgtr_ref.io import RecordError, iter_scenarios, read_scenario
+from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
+
+
+def _type_name(value: int) -> str:
+    return f"TYPE_{ObjectType(value).name}" if value in ObjectType._value2member_map_ else str(value)
+
+
+def scenario_summary(scenario: Scenario) -> dict:
+    """The ``info --json`` object of one scenario (keys documented in the module docstring)."""
+    types = Counter(int(t) for t in scenario.tracks.object_types)
+    kinds = Counter(MAP_FEATURE_KINDS[type(f)] for f in scenario.map_features)
+    return {
+        "scenario_id": scenario.scenario_id,
+        "num_steps": int(scenario.tracks.valid.shape[1]),
+        "current_time_index": int(scenario.current_time_index),
+        "tracks_per_type": {_type_name(t): types.get(t.value, 0) for t in
+                            (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST,
+                             ObjectType.OTHER, ObjectType.UNSET)},
+        "sdc_track_index": int(scenario.sdc_track_index),
+        "tracks_to_predict": [
+            {"track_index": int(r.track_index),
+             "object_type": _type_name(int(scenario.tracks.object_types[r.track_index])),
+             "difficulty": Difficulty(r.difficulty).name if r.difficulty in Difficulty._value2member_map_
+             else str(r.difficulty)}
+            for r in scenario.tracks_to_predict],
+        "map_features_per_type": {k: kinds.get(k, 0) for k in MAP_FEATURE_KINDS.values()},
+        "num_dynamic_map_states": int(scenario.signals.num_steps),
+        "has_lidar": bool(scenario.has_lidar),
+    }
+
+
+def _print_summary(s: dict) -> None:
+    tracks = ", ".join(f"{v} {k[5:].lower()}" for k, v in s["tracks_per_type"].items() if v)
+    features = ", ".join(f"{v} {k}" for k, v in s["map_features_per_type"].items() if v)
+    predict = ", ".join(f"{p['track_index']} ({p['object_type'][5:].lower()}, "
+                        f"{p['difficulty'].lower()})" for p in s["tracks_to_predict"])
+    print(f"scenario {s['scenario_id']}: {s['num_steps']} steps, current index "
+          f"{s['current_time_index']}, LiDAR {'yes' if s['has_lidar'] else 'no'}")
+    print(f"  tracks: {tracks}; sdc index {s['sdc_track_index']}")
+    print(f"  to predict: {predict or 'none'}")
+    print(f"  map features: {features or 'none'}; dynamic map states: "
+          f"{s['num_dynamic_map_states']}")
+
+
+def _info(args) -> None:
+    summaries = [scenario_summary(s) for s in iter_scenarios(args.file)]
+    if args.json:
+        print(json.dumps(summaries, indent=2))
+        return
+    for summary in summaries:
+        _print_summary(summary)
+    print(f"{len(summaries)} scenario(s) in {args.file}")
+
+
+def _show(args) -> None:
+    from mgtr_ref.viz import save_scenario_png
+
+    scenario = read_scenario(args.file, args.scenario)
+    save_scenario_png(scenario, args.out, lidar=not args.no_lidar, time_index=args.step)
+    print(f"wrote {args.out} (scenario {scenario.scenario_id})")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mgtr-ref", description="MGTR reference implementation")
+    sub = parser.add_subparsers(dest="command", required=True)
+    info = sub.add_parser("info", help="summarise the scenarios of a WOMD TFRecord file")
+    info.add_argument("file")
+    info.add_argument("--json", action="store_true", help="print a JSON list, one object each")
+    info.set_defaults(run=_info)
+    show = sub.add_parser("show", help="draw a scenario in bird's-eye view as a PNG")
+    show.add_argument("file")
+    show.add_argument("--scenario", help="scenario id (default: the first in the file)")
+    show.add_argument("--out", required=True, help="PNG file to write")
+    show.add_argument("--step", type=int, help="time step to draw (default: the current one)")
+    show.add_argument("--no-lidar", action="store_true", help="leave the LiDAR points out")
+    show.set_defaults(run=_show)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.run(args)
+    except (RecordError, FileNotFoundError, KeyError) as error:
+        message = error.args[0] if isinstance(error, KeyError) else str(error)
+        print(f"mgtr-ref {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

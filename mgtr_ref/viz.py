@@ -1,0 +1,202 @@
+"""Bird's-eye-view pictures of a scenario with matplotlib.
+
+``draw_scenario`` shows the map styled by feature type, agents as oriented boxes coloured by
+type (the self-driving car in its own colour), each agent's history and, for the tracks to
+predict, the ground-truth future; traffic-signal states at the shown step; optionally the LiDAR
+sweep coloured by semantic class, and predicted modes with their probabilities.
+
+Deviations from the paper: none (figures only).
+"""
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Polygon
+
+from mgtr_ref.scenario import (Crosswalk, Driveway, LaneCenter, LaneType, LidarClass,
+                               ObjectType, RoadEdge, RoadLine, Scenario, SpeedBump, StopSign)
+
+AGENT_COLORS = {ObjectType.VEHICLE: "#1f77b4", ObjectType.PEDESTRIAN: "#d62728",
+                ObjectType.CYCLIST: "#2ca02c", ObjectType.OTHER: "#7f7f7f",
+                ObjectType.UNSET: "#7f7f7f"}
+SDC_COLOR = "#9467bd"
+# Signal state -> colour (stop red, caution amber, go green, unknown grey); arrows alike.
+SIGNAL_COLORS = {0: "#9e9e9e", 1: "#e53935", 2: "#ffb300", 3: "#43a047", 4: "#e53935",
+                 5: "#ffb300", 6: "#43a047", 7: "#e53935", 8: "#ffb300"}
+LIDAR_COLORS = {
+    LidarClass.UNDEFINED: "#bdbdbd", LidarClass.CAR: "#1565c0", LidarClass.TRUCK: "#0d47a1",
+    LidarClass.BUS: "#283593", LidarClass.OTHER_VEHICLE: "#5c6bc0",
+    LidarClass.MOTORCYCLIST: "#00838f", LidarClass.BICYCLIST: "#2e7d32",
+    LidarClass.PEDESTRIAN: "#c62828", LidarClass.SIGN: "#f9a825",
+    LidarClass.TRAFFIC_LIGHT: "#ff6f00", LidarClass.POLE: "#6d4c41",
+    LidarClass.CONSTRUCTION_CONE: "#ff3d00", LidarClass.BICYCLE: "#66bb6a",
+    LidarClass.MOTORCYCLE: "#26a69a", LidarClass.BUILDING: "#8d6e63",
+    LidarClass.VEGETATION: "#7cb342", LidarClass.TREE_TRUNK: "#4e342e",
+    LidarClass.CURB: "#212121", LidarClass.ROAD: "#9e9e9e", LidarClass.LANE_MARKER: "#fafafa",
+    LidarClass.OTHER_GROUND: "#a1887f", LidarClass.WALKABLE: "#d7ccc8",
+    LidarClass.SIDEWALK: "#bcaaa4"}
+
+
+def _road_line_style(line_type: int) -> dict:
+    """RoadLineType -> line style: yellow for 4-8, dashed for broken, thicker for double."""
+    color = "#e0a800" if line_type >= 4 else "#757575"
+    dashed = line_type in (1, 4, 5, 8)
+    double = line_type in (3, 5, 7, 8)
+    return dict(color=color, lw=1.8 if double else 1.0, ls=(0, (4, 3)) if dashed else "-")
+
+
+def draw_map(ax, scenario: Scenario) -> None:
+    """Draw every map feature of the scenario, styled by kind and type."""
+    for feature in scenario.map_features:
+        if isinstance(feature, LaneCenter):
+            bike = feature.lane_type == LaneType.BIKE_LANE
+            ax.plot(*feature.polyline[:, :2].T, color="#66bb6a" if bike else "#c8c8c8",
+                    lw=0.8, ls=(0, (1, 2)), zorder=1)
+        elif isinstance(feature, RoadLine):
+            ax.plot(*feature.polyline[:, :2].T, zorder=2, **_road_line_style(feature.line_type))
+        elif isinstance(feature, RoadEdge):
+            ax.plot(*feature.polyline[:, :2].T, color="#212121", lw=1.6, zorder=2)
+        elif isinstance(feature, (Crosswalk, SpeedBump, Driveway)):
+            style = {Crosswalk: dict(facecolor="#eeeeee", edgecolor="#9e9e9e", hatch="////"),
+                     SpeedBump: dict(facecolor="#ffcc80", edgecolor="#ef6c00"),
+                     Driveway: dict(facecolor="#efebe9", edgecolor="#a1887f")}[type(feature)]
+            ax.add_patch(Polygon(feature.polygon[:, :2], closed=True, lw=0.8, zorder=1, **style))
+        elif isinstance(feature, StopSign):
+            ax.plot(*feature.position[:2], marker="8", ms=11, color="#b71c1c", mec="white",
+                    mew=1.5, zorder=4)
+            ax.annotate("STOP", feature.position[:2], fontsize=4, color="white", ha="center",
+                        va="center", zorder=4)
+
+
+def draw_signals(ax, scenario: Scenario, t: int) -> None:
+    """Traffic-signal states of step ``t`` as coloured dots at their stop points."""
+    idx = scenario.signals.at(t)  # (S_t,)
+    if idx.size == 0:
+        return
+    colors = [SIGNAL_COLORS.get(int(s), "#9e9e9e") for s in scenario.signals.state[idx]]
+    arrows = np.isin(scenario.signals.state[idx], (1, 2, 3))
+    pts = scenario.signals.stop_point[idx, :2]  # (S_t, 2)
+    for marker, sel in (("o", ~arrows), ("^", arrows)):
+        if sel.any():
+            ax.scatter(*pts[sel].T, c=np.array(colors)[sel], marker=marker, s=30,
+                       edgecolors="black", linewidths=0.5, zorder=6)
+
+
+def _box_corners(x, y, length, width, heading) -> np.ndarray:
+    """(4, 2) corners of an oriented box."""
+    c, s = np.cos(heading), np.sin(heading)
+    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]  # (4, 2)
+    return local @ np.array([[c, s], [-s, c]]) + [x, y]
+
+
+def draw_agents(ax, scenario: Scenario, t: int) -> None:
+    """Oriented boxes at step ``t``, histories up to ``t``; tracks to predict get their future."""
+    tracks = scenario.tracks
+    predicted = {r.track_index for r in scenario.tracks_to_predict}
+    for i in range(len(tracks)):
+        color = SDC_COLOR if i == scenario.sdc_track_index else AGENT_COLORS.get(
+            int(tracks.object_types[i]), "#7f7f7f")
+        past = tracks.valid[i, :t + 1]  # (t+1,)
+        if past.any():
+            ax.plot(*tracks.states[i, :t + 1][past, :2].T, color=color, lw=1.2, alpha=0.5,
+                    zorder=5)
+        if i in predicted:
+            future = tracks.valid[i, t:]
+            ax.plot(*tracks.states[i, t:][future, :2].T, color=color, lw=1.2, ls="--",
+                    alpha=0.9, zorder=5)
+        if not tracks.valid[i, t]:
+            continue
+        x, y, _, length, width, _, heading, _, _ = tracks.states[i, t]
+        corners = _box_corners(x, y, max(length, 0.5), max(width, 0.5), heading)
+        focus = i in predicted or i == scenario.sdc_track_index
+        ax.add_patch(Polygon(corners, closed=True, facecolor=color, alpha=0.9 if focus else 0.45,
+                             edgecolor="black" if focus else color, lw=1.5 if focus else 0.5,
+                             zorder=7))
+        nose = corners[:2].mean(axis=0)
+        ax.plot([x, nose[0]], [y, nose[1]], color="white", lw=0.8, zorder=8)
+        if i in predicted:
+            ax.annotate(str(i), (x, y), xytext=(4, 4), textcoords="offset points",
+                        fontsize=7, zorder=9)
+
+
+def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
+    """LiDAR points in the world frame, coloured by class; returns legend handles."""
+    sweep = scenario.lidar
+    if sweep is None:
+        return []
+    world = sweep.points_world()  # (N, 3)
+    step = max(1, len(world) // max_points)
+    labels = sweep.labels[::step]
+    colors = np.array([LIDAR_COLORS.get(int(c), "#bdbdbd") for c in range(len(LidarClass))])
+    ax.scatter(world[::step, 0], world[::step, 1], c=colors[labels], s=0.6, lw=0, zorder=3)
+    return [Patch(color=colors[c], label="LiDAR " + LidarClass(c).name.lower().replace("_", " "))
+            for c in np.unique(labels)]
+
+
+def draw_predictions(ax, predictions: dict) -> None:
+    """``predictions``: track index -> (trajectories (K, T, 2) world frame, probabilities (K,))."""
+    for trajectories, probs in predictions.values():
+        for traj, p in zip(np.asarray(trajectories), np.asarray(probs)):
+            ax.plot(*traj.T, color="#ff8f00", lw=1.0 + 2.0 * p, alpha=0.35 + 0.65 * p, zorder=6)
+            ax.plot(*traj[-1], marker="o", ms=3, color="#ff8f00", zorder=6)
+            ax.annotate(f"{p:.2f}", traj[-1], fontsize=6, xytext=(2, 2),
+                        textcoords="offset points", zorder=9)
+
+
+def scene_extent(scenario: Scenario, t: int, margin: float = 15.0) -> tuple[float, ...]:
+    """(xmin, xmax, ymin, ymax): a square around the SDC holding every track to predict."""
+    tracks = scenario.tracks
+    centre = tracks.states[scenario.sdc_track_index, t, :2]
+    keep = [r.track_index for r in scenario.tracks_to_predict] + [scenario.sdc_track_index]
+    xy = tracks.states[keep][tracks.valid[keep]][:, :2]  # (n, 2) all valid positions
+    half = float(np.clip(np.abs(xy - centre).max() + margin if len(xy) else 50.0, 30.0, 120.0))
+    return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
+
+
+def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
+                  lidar: bool = True, predictions: dict | None = None,
+                  extent: tuple[float, ...] | None = None, legend: bool = True):
+    """Draw a whole scenario at ``time_index`` (default: its current step); returns the axes."""
+    t = scenario.current_time_index if time_index is None else time_index
+    if ax is None:
+        _, ax = plt.subplots(figsize=(8, 8))
+    draw_map(ax, scenario)
+    lidar_handles = draw_lidar(ax, scenario) if lidar else []
+    draw_signals(ax, scenario, t)
+    draw_agents(ax, scenario, t)
+    if predictions:
+        draw_predictions(ax, predictions)
+    xmin, xmax, ymin, ymax = extent or scene_extent(scenario, t)
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"scenario {scenario.scenario_id}, step {t} (t = {t * 0.1:.1f} s)", fontsize=10)
+    if legend:
+        handles = [Patch(color=AGENT_COLORS[k], label=k.name.lower()) for k in
+                   (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
+        handles += [Patch(color=SDC_COLOR, label="self-driving car"),
+                    Line2D([], [], color="k", ls="--", label="future (to predict)"),
+                    Line2D([], [], color="k", alpha=0.5, label="history"),
+                    Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[4], mec="k",
+                           label="signal: stop (\u25b2 arrow)"),
+                    Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[6], mec="k",
+                           label="signal: go"),
+                    Line2D([], [], ls="", marker="8", color="#b71c1c", mec="white", ms=8,
+                           label="stop sign")]
+        if predictions:
+            handles.append(Line2D([], [], color="#ff8f00", label="predicted modes"))
+        ax.legend(handles=handles + lidar_handles, loc="upper left", fontsize=6,
+                  ncol=2 if lidar_handles else 1, framealpha=0.85)
+    return ax
+
+
+def save_scenario_png(scenario: Scenario, path, **kwargs) -> None:
+    """Draw ``scenario`` (see ``draw_scenario``) and write it as a PNG file."""
+    fig, ax = plt.subplots(figsize=(8, 8))
+    draw_scenario(scenario, ax, **kwargs)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
