@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+from google.protobuf.message import DecodeError
 
 # field kind -> (wire type, value width in bytes, little-endian NumPy dtype)
 _KINDS = {"double": (1, 8, "<f8"), "float": (5, 4, "<f4"), "bool": (0, 1, "u1")}
@@ -77,11 +78,17 @@ def decode_flat(blobs: Sequence[bytes], layout: Layout) -> dict[str, np.ndarray]
 
 
 def decode_flat_or_parse(blobs: Sequence[bytes], layout: Layout, message_class) -> dict:
-    """``decode_flat``, falling back to the protobuf parser for messages it cannot take."""
+    """``decode_flat``, falling back to the protobuf parser for messages it cannot take.
+
+    Raises ``NotFlat`` only when the protobuf parser refuses the bytes too.
+    """
     try:
         return decode_flat(blobs, layout)
     except NotFlat:
-        messages = [message_class.FromString(blob) for blob in blobs]
+        try:
+            messages = [message_class.FromString(blob) for blob in blobs]
+        except DecodeError as error:
+            raise NotFlat(f"corrupt {message_class.DESCRIPTOR.name} message ({error})") from None
         return {name: np.array([getattr(m, name) for m in messages],
                                np.dtype(_KINDS[kind][2]).newbyteorder("="))
                 for _, name, kind in layout}

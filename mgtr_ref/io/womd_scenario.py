@@ -95,7 +95,10 @@ def _decode_tracks(msg) -> Tracks:
             raise FieldError(f"tracks[{i}].states", f"{len(track.states)} states, expected "
                              f"{num_steps} (one per timestamp)")
     blobs = list(chain.from_iterable(track.states for track in msg.tracks))  # A*T messages
-    cols = wire.decode_flat_or_parse(blobs, wire.OBJECT_STATE_LAYOUT, ObjectStateProto)
+    try:
+        cols = wire.decode_flat_or_parse(blobs, wire.OBJECT_STATE_LAYOUT, ObjectStateProto)
+    except wire.NotFlat as error:
+        raise FieldError("tracks.states", str(error)) from None
     states = np.stack([cols[c].astype(np.float64) for c in _STATE_COLUMNS], axis=-1)  # (A*T, 9)
     return Tracks(ids=np.array([t.id for t in msg.tracks], np.int32),
                   object_types=np.array([t.object_type for t in msg.tracks], np.int32),
@@ -105,7 +108,10 @@ def _decode_tracks(msg) -> Tracks:
 
 def _decode_points(blobs: list) -> np.ndarray:
     """(N, 3) float64 points from serialized ``MapPoint`` messages."""
-    cols = wire.decode_flat_or_parse(blobs, wire.MAP_POINT_LAYOUT, MapPointProto)
+    try:
+        cols = wire.decode_flat_or_parse(blobs, wire.MAP_POINT_LAYOUT, MapPointProto)
+    except wire.NotFlat as error:
+        raise FieldError("map_features.polyline", str(error)) from None
     return np.stack([cols["x"], cols["y"], cols["z"]], axis=-1)  # (N, 3)
 
 

@@ -1,0 +1,23 @@
+"""Shared fixtures: the included sample file and the real WOMD samples (skipped when absent)."""
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_FILE = ROOT / "data_samples" / "handmade_intersection.tfrecord"
+REAL_WOMD = ROOT.parent / "shared" / "data" / "real" / "womd"
+
+
+def real_file(name: str) -> Path:
+    """A file of ../shared/data/real/womd, or a skip saying why it is not there."""
+    path = REAL_WOMD / name
+    if not path.is_file():
+        pytest.skip(f"real WOMD sample {path} is absent (licensed data, not shipped)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def sample_scene():
+    from mgtr_ref.samples import make_intersection_scene
+
+    return make_intersection_scene(0)
