@@ -34,7 +34,14 @@ from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenari
 
 
 def _type_name(value: int) -> str:
-    return f"TYPE_{ObjectType(value).name}" if value in ObjectType._value2member_map_ else str(value)
+    """'TYPE_VEHICLE' etc., as WOMD spells object types (the number if it is unknown)."""
+    known = value in ObjectType._value2member_map_
+    return f"TYPE_{ObjectType(value).name}" if known else str(value)
+
+
+def _difficulty_name(value: int) -> str:
+    known = value in Difficulty._value2member_map_
+    return Difficulty(value).name if known else str(value)
 
 
 def scenario_summary(scenario: Scenario) -> dict:
@@ -52,8 +59,7 @@ def scenario_summary(scenario: Scenario) -> dict:
         "tracks_to_predict": [
             {"track_index": int(r.track_index),
              "object_type": _type_name(int(scenario.tracks.object_types[r.track_index])),
-             "difficulty": Difficulty(r.difficulty).name if r.difficulty in Difficulty._value2member_map_
-             else str(r.difficulty)}
+             "difficulty": _difficulty_name(r.difficulty)}
             for r in scenario.tracks_to_predict],
         "map_features_per_type": {k: kinds.get(k, 0) for k in MAP_FEATURE_KINDS.values()},
         "num_dynamic_map_states": int(scenario.signals.num_steps),

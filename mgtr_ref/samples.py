@@ -74,7 +74,7 @@ def _arm_lanes(k: int) -> dict[str, np.ndarray]:
     lanes["left"] = _bezier((-STOP, -LANE_WIDTH / 2), (1, 0), (LANE_WIDTH / 2, STOP), (0, 1))
     outer = LANE_WIDTH * 1.5
     lanes["right"] = _bezier((-STOP, -outer), (1, 0), (-outer, -STOP), (0, -1))
-    for name, pts in lanes.items():
+    for pts in lanes.values():
         pts[:, :2] = pts[:, :2] @ rot.T
     return lanes
 
@@ -89,12 +89,14 @@ def _map(seed_arm: int = 0) -> tuple[list, dict[str, LaneCenter]]:
 
     for k in range(4):
         for name, pts in _arm_lanes(k).items():
+            internal = not name.startswith(("in", "out"))  # junction lanes interpolate
             lane = LaneCenter(id=new_id(), polyline=pts, lane_type=LaneType.SURFACE_STREET,
-                              speed_limit_mph=25.0, interpolating=not name.startswith(("in", "out")))
+                              speed_limit_mph=25.0, interpolating=internal)
             lanes[f"{k}:{name}"] = lane
     for k in range(4):  # connectivity: approach -> internal -> exit of the arm it reaches
         for i in range(2):
-            pairs = [(f"{k}:in{i}", f"{k}:straight{i}"), (f"{k}:straight{i}", f"{(k + 2) % 4}:out{i}")]
+            pairs = [(f"{k}:in{i}", f"{k}:straight{i}"),
+                     (f"{k}:straight{i}", f"{(k + 2) % 4}:out{i}")]
             if i == 0:
                 pairs += [(f"{k}:in0", f"{k}:left"), (f"{k}:left", f"{(k + 3) % 4}:out0")]
             else:
@@ -105,9 +107,10 @@ def _map(seed_arm: int = 0) -> tuple[list, dict[str, LaneCenter]]:
     features += list(lanes.values())
     for k in range(4):
         rot = _rotation(k).T
+        white = RoadLineType.BROKEN_SINGLE_WHITE
         segs = [((-ARM_LENGTH, 0), (-STOP, 0), RoadLineType.SOLID_DOUBLE_YELLOW),
-                ((-ARM_LENGTH, -LANE_WIDTH), (-STOP, -LANE_WIDTH), RoadLineType.BROKEN_SINGLE_WHITE),
-                ((-ARM_LENGTH, LANE_WIDTH), (-STOP, LANE_WIDTH), RoadLineType.BROKEN_SINGLE_WHITE)]
+                ((-ARM_LENGTH, -LANE_WIDTH), (-STOP, -LANE_WIDTH), white),
+                ((-ARM_LENGTH, LANE_WIDTH), (-STOP, LANE_WIDTH), white)]
         for a, b, kind in segs:
             pts = _line(a, b)
             pts[:, :2] = pts[:, :2] @ rot
@@ -256,8 +259,9 @@ def make_intersection_scene(seed: int = 0) -> Scenario:
     tracks = Tracks(ids=np.arange(1, len(plans) + 1, dtype=np.int32),
                     object_types=np.array([p["kind"] for p in plans], np.int32),
                     states=states, valid=valid)
-    to_predict = [RequiredPrediction(1, Difficulty.LEVEL_1), RequiredPrediction(3, Difficulty.LEVEL_2),
-                  RequiredPrediction(7, Difficulty.LEVEL_1), RequiredPrediction(10, Difficulty.LEVEL_2)]
+    to_predict = [RequiredPrediction(i, level) for i, level in
+                  ((1, Difficulty.LEVEL_1), (3, Difficulty.LEVEL_2), (7, Difficulty.LEVEL_1),
+                   (10, Difficulty.LEVEL_2))]
     return Scenario(scenario_id=f"handmade_{seed:04d}",
                     timestamps_seconds=np.round(np.arange(NUM_STEPS) * 0.1, 6),
                     current_time_index=CURRENT, tracks=tracks, sdc_track_index=0,

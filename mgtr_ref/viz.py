@@ -137,7 +137,7 @@ def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
 def draw_predictions(ax, predictions: dict) -> None:
     """``predictions``: track index -> (trajectories (K, T, 2) world frame, probabilities (K,))."""
     for trajectories, probs in predictions.values():
-        for traj, p in zip(np.asarray(trajectories), np.asarray(probs)):
+        for traj, p in zip(np.asarray(trajectories), np.asarray(probs), strict=True):
             ax.plot(*traj.T, color="#ff8f00", lw=1.0 + 2.0 * p, alpha=0.35 + 0.65 * p, zorder=6)
             ax.plot(*traj[-1], marker="o", ms=3, color="#ff8f00", zorder=6)
             ax.annotate(f"{p:.2f}", traj[-1], fontsize=6, xytext=(2, 2),

@@ -131,7 +131,7 @@ def _decode_map(msg) -> list:
     all_points = _decode_points(list(chain.from_iterable(blobs)))  # (sum N, 3)
     point_sets = np.split(all_points, np.cumsum(counts)[:-1]) if len(counts) else []
     return [_make_feature(f.id, k, p, pts)
-            for f, k, p, pts in zip(msg.map_features, kinds, parts, point_sets)]
+            for f, k, p, pts in zip(msg.map_features, kinds, parts, point_sets, strict=True)]
 
 
 def _make_feature(feature_id: int, kind: str, part, points: np.ndarray):
@@ -265,7 +265,8 @@ def _encode_feature(feature, out) -> None:
 def _encode_signals(signals: SignalStates, msg) -> None:
     steps = [msg.dynamic_map_states.add() for _ in range(signals.num_steps)]
     for t, lane, state, (x, y, z) in zip(signals.step.tolist(), signals.lane_id.tolist(),
-                                         signals.state.tolist(), signals.stop_point.tolist()):
+                                         signals.state.tolist(), signals.stop_point.tolist(),
+                                         strict=True):
         item = steps[t].lane_states.add(lane=lane, state=state)
         item.stop_point.x, item.stop_point.y, item.stop_point.z = x, y, z
 

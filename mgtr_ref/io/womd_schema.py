@@ -10,9 +10,10 @@ Two schemas live here, with one message of our own:
 
 * ``Scenario`` and everything under it (the current WOMD layout);
 * ``Example`` (the ``tf.train.Example`` container of the older WOMD ``tf.Example`` files);
-* ``MgtrLidarSweep`` (inside the first): this project's own message for a labelled LiDAR point cloud, stored in
-  ``Scenario`` under the otherwise unused field number ``MGTR_LIDAR_FIELD``. Official
-  parsers keep it as an unknown field and ignore it, so files stay valid WOMD.
+* ``MgtrLidarSweep`` (inside the first): this project's own message for a labelled LiDAR
+  point cloud, stored in ``Scenario`` under the otherwise unused field number
+  ``MGTR_LIDAR_FIELD``. Official parsers keep it as an unknown field and ignore it, so files
+  stay valid WOMD.
 
 Deviations from the paper: none (the paper does not describe file formats).
 Deviation from WOMD: real WOMD-LiDAR stores compressed range images in field 12
