@@ -20,16 +20,20 @@ stable contract for scripts):
     has_lidar              bool  a LiDAR sweep (ours) or WOMD-LiDAR range images are present
 
 Errors (a missing file, a corrupt record) print one line naming the file, the record and its
-byte offset, and exit with status 2. Deviations from the paper: none (not part of the paper).
+byte offset, and exit with status 2; nothing is printed on stdout then. ``info
+--skip-corrupt`` summarises the good records instead and lists the skipped ones on stderr.
+
+Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import warnings
 from collections import Counter
 
-from mgtr_ref.io import RecordError, iter_scenarios, read_scenario
+from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
 
@@ -81,13 +85,20 @@ def _print_summary(s: dict) -> None:
 
 
 def _info(args) -> None:
-    summaries = [scenario_summary(s) for s in iter_scenarios(args.file)]
+    report = SkipReport() if args.skip_corrupt else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the skip report is printed below instead
+        summaries = [scenario_summary(s) for s in iter_scenarios(args.file, report=report)]
     if args.json:
         print(json.dumps(summaries, indent=2))
-        return
-    for summary in summaries:
-        _print_summary(summary)
-    print(f"{len(summaries)} scenario(s) in {args.file}")
+    else:
+        for summary in summaries:
+            _print_summary(summary)
+        print(f"{len(summaries)} scenario(s) in {args.file}")
+    if report is not None and report.skipped:
+        print(f"skipped {report.num_skipped} corrupt record(s):", file=sys.stderr)
+        for error in report.skipped:
+            print(f"  {error}", file=sys.stderr)
 
 
 def _show(args) -> None:
@@ -104,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="summarise the scenarios of a WOMD TFRecord file")
     info.add_argument("file")
     info.add_argument("--json", action="store_true", help="print a JSON list, one object each")
+    info.add_argument("--skip-corrupt", action="store_true",
+                      help="skip corrupt records (listed on stderr) instead of stopping")
     info.set_defaults(run=_info)
     show = sub.add_parser("show", help="draw a scenario in bird's-eye view as a PNG")
     show.add_argument("file")

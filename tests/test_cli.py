@@ -80,3 +80,13 @@ def test_draw_scenario_with_predictions(sample_scene, lidar):
     assert {"0.60", "0.30", "0.10"} <= set(texts)
     assert len(ax.collections) >= (2 if lidar else 1)  # signals (+ LiDAR scatter)
     plt.close(ax.figure)
+
+
+def test_info_can_skip_corrupt_records(tmp_path, capsys):
+    path = tmp_path / "mixed.tfrecord"
+    path.write_bytes(frame_record(b"\xff not a scenario") + SAMPLE_FILE.read_bytes())
+    assert main(["info", str(path), "--json", "--skip-corrupt"]) == 0
+    captured = capsys.readouterr()
+    assert len(json.loads(captured.out)) == 3
+    assert "skipped 1 corrupt record(s)" in captured.err
+    assert "record 0 (byte offset 0)" in captured.err
