@@ -79,7 +79,7 @@ def _arm_lanes(k: int) -> dict[str, np.ndarray]:
     return lanes
 
 
-def _map(seed_arm: int = 0) -> tuple[list, dict[str, LaneCenter]]:
+def _map() -> tuple[list, dict[str, LaneCenter]]:
     """All map features, and the lane centres by name ('<arm>:<lane>')."""
     features, lanes, next_id = [], {}, [100]
 

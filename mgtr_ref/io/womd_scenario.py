@@ -16,9 +16,10 @@ from google.protobuf.message import DecodeError
 
 from mgtr_ref.io import wire
 from mgtr_ref.io.womd_schema import MapPointProto, ObjectStateProto, ScenarioProto
-from mgtr_ref.scenario import (STATE_FIELDS, BoundarySegment, Crosswalk, Driveway, LaneCenter,
-                               LaneNeighbor, LidarSweep, RequiredPrediction, RoadEdge, RoadLine,
-                               Scenario, SignalStates, SpeedBump, StopSign, Tracks)
+from mgtr_ref.scenario import (MAP_FEATURE_KINDS, STATE_FIELDS, BoundarySegment, Crosswalk,
+                               Driveway, LaneCenter, LaneNeighbor, LidarSweep, RequiredPrediction,
+                               RoadEdge, RoadLine, Scenario, SignalStates, SpeedBump, StopSign,
+                               Tracks)
 
 # Column names of wire.OBJECT_STATE_LAYOUT, in the order of scenario.STATE_FIELDS.
 _STATE_COLUMNS = ("center_x", "center_y", "center_z", "length", "width", "height", "heading",
@@ -257,9 +258,9 @@ def _encode_feature(feature, out) -> None:
         x, y, z = feature.position.tolist()
         out.stop_sign.position.x, out.stop_sign.position.y, out.stop_sign.position.z = x, y, z
         out.stop_sign.lane.extend(feature.lanes.tolist())
-    else:
-        kind = {Crosswalk: "crosswalk", SpeedBump: "speed_bump", Driveway: "driveway"}
-        getattr(out, kind[type(feature)]).polygon.extend(_encode_points(feature.polygon))
+    else:  # Crosswalk, SpeedBump, Driveway
+        part = getattr(out, MAP_FEATURE_KINDS[type(feature)])
+        part.polygon.extend(_encode_points(feature.polygon))
 
 
 def _encode_signals(signals: SignalStates, msg) -> None:

@@ -67,7 +67,8 @@ def decode_tf_example(data: bytes) -> Scenario:
                     object_types=column("state/type")[keep].astype(np.int32),
                     states=states, valid=valid_all[keep])  # states: (A, T, 9)
     micros = steps("timestamp_micros").max(axis=0)  # (T,) per step, over agents
-    to_predict = [RequiredPrediction(renumber[int(r)], int(column("state/difficulty_level")[r]))
+    difficulty = column("state/difficulty_level")  # (128,)
+    to_predict = [RequiredPrediction(renumber[int(r)], int(difficulty[r]))
                   for r in np.flatnonzero(column("state/tracks_to_predict") > 0) if r in renumber]
     sdc_rows = [renumber[int(r)] for r in np.flatnonzero(column("state/is_sdc") > 0)
                 if r in renumber]
