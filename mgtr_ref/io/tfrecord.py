@@ -37,10 +37,16 @@ def masked_crc32c(data: bytes) -> int:
 
 
 class RecordError(ValueError):
-    """A record that cannot be read. Names the file, the record index and its byte offset."""
+    """A record that cannot be read. Names the file, the record index and its byte offset.
 
-    def __init__(self, path: str | os.PathLike, index: int, offset: int, reason: str):
+    ``framing_lost`` is True when the record's extent is unknown (broken header, truncation),
+    so that no later record of the file can be located.
+    """
+
+    def __init__(self, path: str | os.PathLike, index: int, offset: int, reason: str,
+                 framing_lost: bool = False):
         self.path, self.index, self.offset, self.reason = str(path), index, offset, reason
+        self.framing_lost = framing_lost
         super().__init__(f"{self.path}: record {index} (byte offset {offset}): {reason}")
 
 
@@ -84,8 +90,8 @@ def iter_records(path: str | os.PathLike, report: SkipReport | None = None) -> I
                 if report is None:
                     raise
                 report.skipped.append(error)
-                if not error.reason.startswith("data checksum"):
-                    return  # framing lost: nothing after this point can be located
+                if error.framing_lost:
+                    return  # nothing after this point can be located
                 data = None
             if data is not None:
                 yield Record(index, offset, data)
@@ -98,14 +104,15 @@ def _read_one(stream: BinaryIO, path: Path, index: int, offset: int, remaining: 
     header = stream.read(_HEADER.size)
     if len(header) < _HEADER.size:
         raise RecordError(path, index, offset, f"truncated header: {len(header)} of "
-                          f"{_HEADER.size} bytes before the end of the file")
+                          f"{_HEADER.size} bytes before the end of the file", framing_lost=True)
     length, length_crc = _HEADER.unpack(header)
     if masked_crc32c(header[:8]) != length_crc:
         raise RecordError(path, index, offset, "length checksum mismatch (corrupt header, or "
-                          "not a TFRecord file)")
+                          "not a TFRecord file)", framing_lost=True)
     if length + _FOOTER.size > remaining - _HEADER.size:  # checked before allocating
         raise RecordError(path, index, offset, f"truncated record: {length} data bytes "
-                          f"announced, {max(remaining - _HEADER.size - _FOOTER.size, 0)} present")
+                          f"announced, {max(remaining - _HEADER.size - _FOOTER.size, 0)} present",
+                          framing_lost=True)
     body = stream.read(length + _FOOTER.size)
     data, (data_crc,) = body[:length], _FOOTER.unpack(body[length:])
     if masked_crc32c(data) != data_crc:

@@ -54,16 +54,18 @@ def decode_tf_example(data: bytes) -> Scenario:
         value = features[key]
         return np.array(getattr(value, value.WhichOneof("data")).value)
 
+    ids = column("state/id")  # (rows,) float ids, one per agent row
+    rows = len(ids)
+
     def steps(field: str) -> np.ndarray:  # (rows, 91): past, current and future side by side
         parts = [column(f"state/{part}/{field}") for part in _PARTS]
-        rows = len(column("state/id"))
         return np.concatenate([p.reshape(rows, -1) for p in parts], axis=1)
 
     valid_all = steps("valid") > 0  # (128, T)
     keep = np.flatnonzero(valid_all.any(axis=1))  # (A,) rows that are ever valid
     renumber = {int(row): i for i, row in enumerate(keep)}
     states = np.stack([steps(k) for k in _STATE_KEYS], axis=-1)[keep].astype(np.float64)
-    tracks = Tracks(ids=column("state/id")[keep].astype(np.int32),
+    tracks = Tracks(ids=ids[keep].astype(np.int32),
                     object_types=column("state/type")[keep].astype(np.int32),
                     states=states, valid=valid_all[keep])  # states: (A, T, 9)
     micros = steps("timestamp_micros").max(axis=0)  # (T,) per step, over agents
@@ -75,10 +77,10 @@ def decode_tf_example(data: bytes) -> Scenario:
     interest = column("state/objects_of_interest") > 0
     scenario = Scenario(
         scenario_id=column("scenario/id")[0].decode(), timestamps_seconds=micros / 1e6,
-        current_time_index=len(column("state/past/x")) // len(column("state/id")),
+        current_time_index=len(column("state/past/x")) // rows,
         tracks=tracks, sdc_track_index=sdc_rows[0] if sdc_rows else -1,
         tracks_to_predict=to_predict,
-        objects_of_interest=column("state/id")[interest].astype(np.int32),
+        objects_of_interest=ids[interest].astype(np.int32),
         map_features=_roadgraph(column), signals=_signals(column))
     check_scenario(scenario)
     return scenario
