@@ -2,6 +2,7 @@
 
     mgtr-ref info FILE [--json]                      summarise every scenario of a TFRecord file
     mgtr-ref show FILE [--scenario ID] --out PNG     draw one scenario in bird's-eye view
+    mgtr-ref metrics | evaluate | submit             evaluation (``mgtr_ref.cli_metrics``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -33,6 +34,7 @@ import sys
 import warnings
 from collections import Counter
 
+from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
@@ -125,6 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--step", type=int, help="time step to draw (default: the current one)")
     show.add_argument("--no-lidar", action="store_true", help="leave the LiDAR points out")
     show.set_defaults(run=_show)
+    add_commands(sub)
     return parser
 
 
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.run(args)
-    except (RecordError, FileNotFoundError, KeyError) as error:
+    except (RecordError, FileNotFoundError, KeyError, ValueError) as error:
         message = error.args[0] if isinstance(error, KeyError) else str(error)
         print(f"mgtr-ref {args.command}: error: {message}", file=sys.stderr)
         return 2

@@ -6,10 +6,11 @@ TensorFlow or on the official generated code: the tables below restate the *publ
 numbers* (see ``shared/specs/womd_metrics_and_format.md``, section 8) and are turned into
 message classes of the ``protobuf`` package at import time.
 
-Two schemas live here, with one message of our own:
+Three schemas live here, with one message of our own:
 
 * ``Scenario`` and everything under it (the current WOMD layout);
 * ``Example`` (the ``tf.train.Example`` container of the older WOMD ``tf.Example`` files);
+* ``MotionChallengeSubmission`` (``motion_submission.proto``: a challenge submission);
 * ``MgtrLidarSweep`` (inside the first): this project's own message for a labelled LiDAR
   point cloud, stored in ``Scenario`` under the otherwise unused field number
   ``MGTR_LIDAR_FIELD``. Official parsers keep it as an unknown field and ignore it, so files
@@ -122,6 +123,33 @@ _EXAMPLE_MESSAGES: dict[str, list[tuple[str, int, str, str]]] = {
     "Example": [("features", 1, "optional", "Features")],
 }
 
+# The motion-challenge submission (motion_submission.proto of the official repository, public
+# field numbers). Trajectory coordinates are packed floats, 16 steps at 2 Hz.
+_SUBMISSION_MESSAGES: dict[str, list[tuple[str, int, str, str]]] = {
+    "Trajectory": [("center_x", 2, "packed", "float"), ("center_y", 3, "packed", "float")],
+    "ScoredTrajectory": [("trajectory", 1, "optional", "Trajectory"),
+                         ("confidence", 2, "optional", "float")],
+    "SingleObjectPrediction": [("object_id", 1, "optional", "int32"),
+                               ("trajectories", 2, "repeated", "ScoredTrajectory")],
+    "PredictionSet": [("predictions", 1, "repeated", "SingleObjectPrediction")],
+    "ChallengeScenarioPredictions": [("scenario_id", 1, "optional", "string"),
+                                     ("single_predictions", 2, "optional", "PredictionSet")],
+    "MotionChallengeSubmission": [("scenario_predictions", 1, "repeated",
+                                   "ChallengeScenarioPredictions"),
+                                  ("submission_type", 2, "optional", "int32"),
+                                  ("account_name", 3, "optional", "string"),
+                                  ("unique_method_name", 4, "optional", "string"),
+                                  ("authors", 5, "repeated", "string"),
+                                  ("affiliation", 6, "optional", "string"),
+                                  ("description", 7, "optional", "string"),
+                                  ("method_link", 8, "optional", "string"),
+                                  ("uses_lidar_data", 9, "optional", "bool"),
+                                  ("uses_camera_data", 10, "optional", "bool"),
+                                  ("uses_public_model_pretraining", 11, "optional", "bool"),
+                                  ("num_model_parameters", 12, "optional", "string"),
+                                  ("public_model_names", 13, "repeated", "string")],
+}
+
 
 def _add_field(msg: descriptor_pb2.DescriptorProto, package: str, name: str, number: int,
                label: str, kind: str) -> None:
@@ -164,8 +192,10 @@ def _build(package: str, messages: dict[str, list[tuple[str, int, str, str]]]) -
 
 _WOMD = _build("mgtr_ref.womd", _WOMD_MESSAGES)
 _TFEX = _build("mgtr_ref.tfexample", _EXAMPLE_MESSAGES)
+_SUBMISSION = _build("mgtr_ref.womd_submission", _SUBMISSION_MESSAGES)
 
 ScenarioProto = _WOMD["Scenario"]
 MapPointProto = _WOMD["MapPoint"]
 ObjectStateProto = _WOMD["ObjectState"]
 ExampleProto = _TFEX["Example"]
+SubmissionProto = _SUBMISSION["MotionChallengeSubmission"]
