@@ -45,30 +45,37 @@ def _top_modes(trajectory: np.ndarray, score: np.ndarray, keep: int):
     return trajectory[order], score[order]
 
 
+def _empty_inputs(scenarios: list[Scenario], k: int, config: MetricsConfig) -> dict:
+    """Zero-filled op arrays for these scenarios, ``k`` modes, single-agent groups."""
+    b = len(scenarios)
+    a = max(len(s.tracks.ids) for s in scenarios)
+    m = max(max(len(s.tracks_to_predict) for s in scenarios), 1)
+    return {"prediction_trajectory": np.zeros((b, m, k, 1, config.num_prediction_steps, 2),
+                                              np.float32),
+            "prediction_score": np.zeros((b, m, k), np.float32),
+            "ground_truth_trajectory": np.zeros((b, a, config.num_track_steps, 7), np.float32),
+            "ground_truth_is_valid": np.zeros((b, a, config.num_track_steps), bool),
+            "object_type": np.zeros((b, a), np.int64),
+            "prediction_ground_truth_indices": np.zeros((b, m, 1), np.int64),
+            "prediction_ground_truth_indices_mask": np.zeros((b, m, 1), bool),
+            "scenario_id": np.array([s.scenario_id for s in scenarios])}
+
+
 def scenario_inputs(scenarios: Iterable[Scenario], predictions: Predictions,
                     config: MetricsConfig = CHALLENGE) -> MetricsInputs:
     """The op's input arrays for these scenarios and predictions (module docstring)."""
     scenarios = list(scenarios)
+    if not scenarios:
+        raise PredictionsError("no scenarios to evaluate")
     index = {key: i for i, key in enumerate(zip(predictions.scenario_id.tolist(),
                                                 predictions.track_id.tolist(), strict=True))}
     unknown = set(predictions.scenario_id.tolist()) - {s.scenario_id for s in scenarios}
     if unknown:
         raise PredictionsError(f"predictions name scenario {sorted(unknown)[0]!r}, which is not "
                                "in the data")
-    b = len(scenarios)
-    a = max(len(s.tracks.ids) for s in scenarios)
-    m = max(max(len(s.tracks_to_predict) for s in scenarios), 1)
     k = min(predictions.trajectory.shape[1], config.max_predictions)
+    out = _empty_inputs(scenarios, k, config)
     traj = predictions.at_2hz()
-    out = {"prediction_trajectory": np.zeros((b, m, k, 1, config.num_prediction_steps, 2),
-                                             np.float32),
-           "prediction_score": np.zeros((b, m, k), np.float32),
-           "ground_truth_trajectory": np.zeros((b, a, config.num_track_steps, 7), np.float32),
-           "ground_truth_is_valid": np.zeros((b, a, config.num_track_steps), bool),
-           "object_type": np.zeros((b, a), np.int64),
-           "prediction_ground_truth_indices": np.zeros((b, m, 1), np.int64),
-           "prediction_ground_truth_indices_mask": np.zeros((b, m, 1), bool),
-           "scenario_id": np.array([s.scenario_id for s in scenarios])}
     for row, scenario in enumerate(scenarios):  # one batch row per scenario
         _check_scenario(scenario, config)
         tracks = scenario.tracks
