@@ -1,0 +1,188 @@
+"""From a scenario to model-ready, padded batches (paper Sec. III-A, all of it).
+
+``scene_samples(scenario, config)`` builds one ``AgentSample`` per agent to predict: its agent
+polylines, the map polylines and LiDAR voxels its context search selects, all in its own
+frame, plus the ground-truth futures. ``collate(samples)`` pads a list of samples into a
+``Batch`` of tensors with masks. ``SampleCache`` stores samples on disk (one ``.npz`` per
+scenario, keyed by the config), so that training does not redo the preprocessing.
+
+Shape letters: ``B`` samples, ``A`` agents, ``T_h`` history steps, ``T`` future steps, ``M``
+map tokens (``Ñ_m``), ``N_s`` points per map polyline, ``L`` LiDAR tokens (``Ñ_l``).
+
+Deviations from the paper: none beyond those of the modules it calls.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
+from mgtr_ref.inputs.config import InputConfig
+from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
+from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
+from mgtr_ref.inputs.map_polylines import map_polylines
+from mgtr_ref.scenario import Scenario
+
+CACHE_VERSION = 1  # bump when the preprocessing changes, to invalidate old caches
+
+
+@dataclass
+class AgentSample:
+    """The model inputs of one agent of interest (NumPy; shapes in the module docstring)."""
+
+    agent_features: np.ndarray     # (A, T_h, C_a) float32, index 0 is the target
+    agent_mask: np.ndarray         # (A, T_h) bool
+    agent_positions: np.ndarray    # (A, 3) float32
+    agent_types: np.ndarray        # (A,) int64
+    agent_future: np.ndarray       # (A, T, 4) float32 x, y, vx, vy
+    agent_future_mask: np.ndarray  # (A, T) bool
+    map_points: np.ndarray         # (M, N_s, C_m) float32
+    map_point_mask: np.ndarray     # (M, N_s) bool
+    map_granularity: np.ndarray    # (M,) int64
+    map_positions: np.ndarray      # (M, 3) float32
+    lidar_features: np.ndarray     # (L, 57) float32
+    lidar_granularity: np.ndarray  # (L,) int64
+    lidar_positions: np.ndarray    # (L, 3) float32
+    origin: np.ndarray             # (3,) float64 target frame origin (world)
+    heading: np.ndarray            # () float64 target frame heading (world)
+    track_id: np.ndarray           # () int64
+    scenario_id: str = ""
+
+
+def _select(scenario, target, maps, voxels, config: InputConfig) -> dict:
+    """Context search of one target (Sec. III-A.3): selected map and LiDAR inputs in its frame."""
+    frame = target_frame(scenario, target)
+    state = scenario.tracks.states[target, scenario.current_time_index]
+    centre = search_centre(state[:2], float(state[6]), state[7:9], config)
+    m = nearest_tokens(maps.positions[:, :2], centre, config.num_map_tokens)
+    ell = nearest_tokens(voxels.positions[:, :2], centre, config.num_lidar_tokens)
+    return dict(map_points=maps.in_frame(frame, m), map_point_mask=maps.point_mask[m],
+                map_granularity=maps.granularity[m], map_positions=frame.points(maps.positions[m]),
+                lidar_features=voxels.in_frame(frame, ell),
+                lidar_granularity=voxels.granularity[ell],
+                lidar_positions=frame.points(voxels.positions[ell]),
+                origin=frame.origin, heading=np.array(frame.heading))
+
+
+def scene_samples(scenario: Scenario, config: InputConfig) -> list[AgentSample]:
+    """One ``AgentSample`` per entry of ``scenario.tracks_to_predict``."""
+    maps = map_polylines(scenario, config)                  # once per scene, world frame
+    use_lidar = scenario.lidar is not None
+    voxels = lidar_voxels(scenario.lidar, config) if use_lidar else empty_voxels()
+    samples = []
+    for required in scenario.tracks_to_predict:  # at most 8 per WOMD scene
+        t = required.track_index
+        agents = agent_polylines(scenario, t, config)
+        samples.append(AgentSample(
+            agent_features=agents.features, agent_mask=agents.mask,
+            agent_positions=agents.positions, agent_types=agents.object_types,
+            agent_future=agents.future, agent_future_mask=agents.future_mask,
+            track_id=np.array(int(scenario.tracks.ids[t]), np.int64),
+            scenario_id=scenario.scenario_id, **_select(scenario, t, maps, voxels, config)))
+    return samples
+
+
+@dataclass
+class Batch:
+    """Padded tensors of ``B`` samples (each field as in ``AgentSample``, with a leading B).
+
+    Masks: ``agent_token_mask (B, A)``, ``map_token_mask (B, M)``, ``lidar_token_mask (B, L)``
+    mark real tokens; padded tokens are all zeros.
+    """
+
+    agent_features: torch.Tensor
+    agent_mask: torch.Tensor
+    agent_positions: torch.Tensor
+    agent_types: torch.Tensor
+    agent_future: torch.Tensor
+    agent_future_mask: torch.Tensor
+    agent_token_mask: torch.Tensor
+    map_points: torch.Tensor
+    map_point_mask: torch.Tensor
+    map_granularity: torch.Tensor
+    map_positions: torch.Tensor
+    map_token_mask: torch.Tensor
+    lidar_features: torch.Tensor
+    lidar_granularity: torch.Tensor
+    lidar_positions: torch.Tensor
+    lidar_token_mask: torch.Tensor
+    origin: torch.Tensor
+    heading: torch.Tensor
+    track_id: torch.Tensor
+    scenario_id: list[str]
+
+    def to(self, device) -> "Batch":
+        """The same batch on ``device``."""
+        return Batch(**{f.name: getattr(self, f.name).to(device)
+                        if isinstance(getattr(self, f.name), torch.Tensor)
+                        else getattr(self, f.name) for f in fields(self)})
+
+
+def _pad(arrays: list[np.ndarray], length: int | None = None) -> np.ndarray:
+    """Stack arrays along a new axis 0, zero-padding their first axis to a common length."""
+    length = max(len(a) for a in arrays) if length is None else length
+    out = np.zeros((len(arrays), length) + arrays[0].shape[1:], arrays[0].dtype)
+    for i, a in enumerate(arrays):
+        out[i, : len(a)] = a[:length]
+    return out
+
+
+def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Batch:
+    """Pad and stack samples (map and LiDAR to ``Ñ_m`` and ``Ñ_l`` when a config is given)."""
+    m = config.num_map_tokens if config else None
+    ell = config.num_lidar_tokens if config else None
+    get = lambda name: [getattr(s, name) for s in samples]   # noqa: E731
+    t = lambda x: torch.from_numpy(np.ascontiguousarray(x))  # noqa: E731
+    counts = {"agent": [len(s.agent_types) for s in samples],
+              "map": [len(s.map_granularity) for s in samples],
+              "lidar": [len(s.lidar_granularity) for s in samples]}
+    sizes = {"agent": None, "map": m, "lidar": ell}
+    out = {}
+    for f in fields(AgentSample):
+        if f.name in ("origin", "heading", "track_id"):
+            out[f.name] = t(np.stack(get(f.name)))
+        elif f.name != "scenario_id":
+            group = f.name.split("_")[0]
+            out[f.name] = t(_pad(get(f.name), sizes[group] or max(max(counts[group]), 1)))
+    for group in ("agent", "map", "lidar"):
+        n = out[f"{group}_granularity" if group != "agent" else "agent_types"].shape[1]
+        out[f"{group}_token_mask"] = torch.arange(n)[None] < torch.tensor(counts[group])[:, None]
+    return Batch(scenario_id=get("scenario_id"), **out)
+
+
+class SampleCache:
+    """On-disk cache of ``scene_samples``: ``root/<config hash>/<scenario id>.npz``."""
+
+    def __init__(self, root, config: InputConfig):
+        self.config = config
+        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config))).encode()).hexdigest()[:12]
+        self.directory = Path(root) / key
+        self.directory.mkdir(parents=True, exist_ok=True)
+
+    def _path(self, scenario_id: str) -> Path:
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scenario_id)
+        return self.directory / f"{safe}.npz"
+
+    def samples(self, scenario: Scenario) -> list[AgentSample]:
+        """Cached samples of ``scenario``, computed and written on the first request."""
+        path = self._path(scenario.scenario_id)
+        if path.exists():
+            with np.load(path, allow_pickle=False) as f:
+                n = int(f["count"])
+                return [AgentSample(scenario_id=scenario.scenario_id,
+                                    **{fl.name: f[f"{i}/{fl.name}"] for fl in fields(AgentSample)
+                                       if fl.name != "scenario_id"}) for i in range(n)]
+        samples = scene_samples(scenario, self.config)
+        arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
+                  for fl in fields(AgentSample) if fl.name != "scenario_id"}
+        fd, tmp = tempfile.mkstemp(dir=self.directory, suffix=".part")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, count=len(samples), **arrays)
+        os.replace(tmp, path)
+        return samples
