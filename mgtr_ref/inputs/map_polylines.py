@@ -85,7 +85,7 @@ def resample(points: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
     points, arc = points[keep], np.r_[0.0, np.cumsum(seg[keep[1:]])]
     if len(points) < 2:
         return points[:1]
-    num = max(int(np.ceil(arc[-1] / spacing)), 1) + 1
+    num = max(int(np.ceil(arc[-1] / spacing - 1e-6)), 1) + 1  # robust to rounding of arc
     s = np.linspace(0.0, arc[-1], num)
     return np.stack([np.interp(s, arc, points[:, d]) for d in range(3)], -1)
 

@@ -1,0 +1,130 @@
+"""Local multi-head self-attention over k nearest tokens, Eq. (3) (paper Sec. III-B.1).
+
+.. math::
+    Q = F + PE(F),\\quad K = \\kappa(F) + PE(\\kappa(F)),\\quad V = \\kappa(F),\\quad
+    F' = \\mathrm{MHSA}(Q, K, V)
+
+``κ`` returns, for every token, its ``k`` nearest valid tokens (3-D distance between token
+positions, the token itself included), found once per scene (``knn``) and used by all layers.
+Each query attends only to its neighbours, so memory is O(N·k·C) instead of O(N²): keys and
+values are projected once per token, then gathered per neighbourhood. ``knn`` itself works
+on chunks of queries, so its distance matrix is O(chunk·N).
+
+Each layer is post-norm, as in MTR: ``x = LN(x + MHSA)``, ``x = LN(x + FFN(x))``. Padded tokens
+are never attended to and stay zero.
+
+``dense_attention`` is an exact O(N²) reference with the same weights: with ``allowed`` from
+the kNN sets it must equal the local layer (tested); with ``allowed=None`` it is global
+masked attention (the benchmark's dense baseline).
+
+Deviations from the paper: MTR's k = 16 becomes the paper's k = 32; all else as MTR.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def knn(positions: torch.Tensor, mask: torch.Tensor, k: int, chunk: int = 1024):
+    """k nearest valid tokens of every token (itself included).
+
+    Args: positions (B, N, 3), mask (B, N) bool.
+    Returns: index (B, N, k') long and valid (B, N, k') bool, k' = min(k, N); padded queries
+    and missing neighbours are invalid (their index is 0).
+    """
+    b, n, _ = positions.shape
+    k = min(k, n)
+    index = torch.zeros(b, n, k, dtype=torch.long, device=positions.device)
+    dist = torch.full((b, n, k), float("inf"), device=positions.device)
+    for start in range(0, n, chunk):  # chunks of queries bound the distance matrix
+        d = torch.cdist(positions[:, start: start + chunk].float(), positions.float())  # (B, c, N)
+        d = d.masked_fill(~mask[:, None, :], float("inf"))
+        near = d.topk(k, largest=False, sorted=False)
+        dist[:, start: start + chunk], index[:, start: start + chunk] = near
+    valid = torch.isfinite(dist) & mask[..., None]
+    return index.masked_fill(~valid, 0), valid
+
+
+def gather_tokens(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """(B, N, C) tokens, (B, N, k) indices -> (B, N, k, C) neighbour tokens."""
+    b, n, k = index.shape
+    offset = torch.arange(b, device=index.device)[:, None, None] * x.shape[1]
+    flat = x.reshape(b * x.shape[1], -1).index_select(0, (index + offset).reshape(-1))
+    return flat.view(b, n, k, x.shape[-1])
+
+
+class LocalAttentionLayer(nn.Module):
+    """One encoder layer: local MHSA of Eq. (3), then a feed-forward network (post-norm)."""
+
+    def __init__(self, d_model: int, num_heads: int, ffn_dim: int, dropout: float):
+        super().__init__()
+        assert d_model % num_heads == 0, (d_model, num_heads)
+        self.h, self.dh = num_heads, d_model // num_heads
+        self.q, self.k, self.v = (nn.Linear(d_model, d_model) for _ in range(3))
+        self.o = nn.Linear(d_model, d_model)
+        self.ffn = nn.Sequential(nn.Linear(d_model, ffn_dim), nn.ReLU(), nn.Dropout(dropout),
+                                 nn.Linear(ffn_dim, d_model))
+        self.norm1, self.norm2 = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
+        self.drop = nn.Dropout(dropout)
+
+    def _finish(self, x, attended, token_mask):
+        x = self.norm1(x + self.drop(self.o(attended)))            # (B, N, C)
+        x = self.norm2(x + self.drop(self.ffn(x)))
+        return x * token_mask[..., None]
+
+    def _attend(self, q, k_all, v_all, index, valid):
+        """Attention of queries (B, c, h, dh) over their gathered neighbours -> (B, c, C)."""
+        b, c = index.shape[:2]
+        keys = gather_tokens(k_all, index).view(b, c, -1, self.h, self.dh)    # (B, c, k, h, dh)
+        values = gather_tokens(v_all, index).view(b, c, -1, self.h, self.dh)
+        scores = (keys * q[:, :, None]).sum(-1) / math.sqrt(self.dh)        # (B, c, k, h)
+        scores = scores.masked_fill(~valid[..., None], float("-inf")).transpose(2, 3)
+        weights = torch.softmax(scores, -1).nan_to_num(0.0)                 # (B, c, h, k)
+        out = self.drop(weights)[..., None, :] @ values.transpose(2, 3)    # (B, c, h, 1, dh)
+        return out.reshape(b, c, -1)
+
+    def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
+        """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
+
+        Queries are processed ``chunk`` at a time, so that the gathered neighbourhoods take
+        O(chunk·k·C) memory at once."""
+        b, n, _ = x.shape
+        q = self.q(x + pe).view(b, n, self.h, self.dh)             # Q = F + PE(F)
+        k_all, v_all = self.k(x + pe), self.v(x)                   # K, V before κ (B, N, C)
+        attended = torch.cat([self._attend(q[:, s: s + chunk], k_all, v_all,
+                                           index[:, s: s + chunk], valid[:, s: s + chunk])
+                              for s in range(0, n, chunk)], 1)      # (B, N, C)
+        return self._finish(x, attended, token_mask)
+
+    def attention_weights(self, x, pe, index, valid) -> torch.Tensor:
+        """(B, N, heads, k) attention of every token over its neighbours (for pictures)."""
+        b, n, _ = x.shape
+        q = self.q(x + pe).view(b, n, self.h, self.dh)
+        keys = gather_tokens(self.k(x + pe), index).view(b, n, -1, self.h, self.dh)
+        scores = (keys * q[:, :, None]).sum(-1) / math.sqrt(self.dh)        # (B, N, k, h)
+        scores = scores.masked_fill(~valid[..., None], float("-inf")).transpose(2, 3)
+        return torch.softmax(scores, -1).nan_to_num(0.0)
+
+
+def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
+    """(B, N, k) neighbourhoods -> (B, N, N) bool matrix of allowed (query, key) pairs."""
+    allowed = torch.zeros(index.shape[0], index.shape[1], n, dtype=torch.bool,
+                          device=index.device)
+    return allowed.scatter(2, index, valid)
+
+
+def dense_attention(layer: LocalAttentionLayer, x, pe, token_mask, allowed=None):
+    """The same layer computed densely, O(N²): over ``allowed`` pairs, or all valid tokens."""
+    b, n, c = x.shape
+    if allowed is None:
+        allowed = token_mask[:, None, :] & token_mask[:, :, None]
+    q = layer.q(x + pe).view(b, n, layer.h, layer.dh).transpose(1, 2)      # (B, h, N, dh)
+    k = layer.k(x + pe).view(b, n, layer.h, layer.dh).transpose(1, 2)
+    v = layer.v(x).view(b, n, layer.h, layer.dh).transpose(1, 2)
+    scores = q @ k.transpose(-1, -2) / math.sqrt(layer.dh)                  # (B, h, N, N)
+    scores = scores.masked_fill(~allowed[:, None], float("-inf"))
+    weights = torch.softmax(scores, -1).nan_to_num(0.0)
+    attended = (layer.drop(weights) @ v).transpose(1, 2).reshape(b, n, c)
+    return layer._finish(x, attended, token_mask)

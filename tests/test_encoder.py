@@ -1,0 +1,131 @@
+"""Encoder (Sec. III-B): polyline encoders, kNN, local attention, the whole encoder."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from test_inputs import moved
+
+from mgtr_ref.inputs import config as input_config
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.model import config as model_config
+from mgtr_ref.model.encoder import MGTREncoder
+from mgtr_ref.model.future_state import future_state_loss
+from mgtr_ref.model.local_attention import (LocalAttentionLayer, allowed_from_knn,
+                                            dense_attention, knn)
+from mgtr_ref.model.polyline_encoder import PolylineEncoder
+from mgtr_ref.model.positional_encoding import sine_encoding
+
+
+def test_polyline_encoder_ignores_order_and_padding():
+    torch.manual_seed(0)
+    enc = PolylineEncoder(5, 16, 8)
+    pts = torch.randn(3, 6, 5)
+    mask = torch.ones(3, 6, dtype=torch.bool)
+    out = enc(pts, mask)
+    perm = torch.randperm(6)
+    torch.testing.assert_close(enc(pts[:, perm], mask), out)                     # order
+    padded = torch.cat([pts, torch.randn(3, 4, 5) * 100], 1)                      # junk padding
+    pad_mask = torch.cat([mask, torch.zeros(3, 4, dtype=torch.bool)], 1)
+    torch.testing.assert_close(enc(padded, pad_mask), out)
+    assert (enc(pts, torch.zeros_like(mask)) == 0).all()                           # empty -> 0
+
+
+def test_knn_matches_brute_force():
+    torch.manual_seed(1)
+    pos = torch.rand(2, 50, 3) * 20
+    mask = torch.rand(2, 50) > 0.2
+    index, valid = knn(pos, mask, 8, chunk=16)
+    for b in range(2):
+        for i in range(50):
+            if not mask[b, i]:
+                assert not valid[b, i].any()
+                continue
+            d = torch.linalg.norm(pos[b] - pos[b, i], dim=-1).masked_fill(~mask[b], 1e9)
+            expected = set(torch.argsort(d)[:8].tolist())
+            assert set(index[b, i][valid[b, i]].tolist()) == expected
+
+
+def test_local_attention_equals_dense_reference_on_the_same_neighbourhoods():
+    torch.manual_seed(2)
+    layer = LocalAttentionLayer(32, 4, 64, 0.0)
+    x = torch.randn(2, 40, 32)
+    pos = torch.rand(2, 40, 3) * 30
+    mask = torch.ones(2, 40, dtype=torch.bool)
+    mask[1, 30:] = False                                                           # padding
+    x = x * mask[..., None]
+    pe = sine_encoding(pos[..., :2], 32)
+    index, valid = knn(pos, mask, 6)
+    local = layer(x, pe, index, valid, mask, chunk=7)
+    dense = dense_attention(layer, x, pe, mask, allowed_from_knn(index, valid, 40))
+    torch.testing.assert_close(local, dense, atol=1e-5, rtol=1e-5)
+    assert (local[1, 30:] == 0).all()
+    # With k >= N the local layer is global attention.
+    index, valid = knn(pos, mask, 40)
+    torch.testing.assert_close(layer(x, pe, index, valid, mask),
+                               dense_attention(layer, x, pe, mask), atol=1e-5, rtol=1e-5)
+
+
+def test_sine_encoding_layout():
+    pe = sine_encoding(torch.tensor([[0.0, 0.0], [1.0, 2.0]]), 8)
+    assert pe.shape == (2, 8)
+    torch.testing.assert_close(pe[0], torch.tensor([0.0, 1, 0, 1, 0, 1, 0, 1]))    # sin 0, cos 0
+
+
+@pytest.fixture(scope="module")
+def tiny_setup():
+    from mgtr_ref.samples import make_intersection_scene
+
+    scene = make_intersection_scene(0)
+    inputs = input_config.tiny()
+    torch.manual_seed(0)
+    encoder = MGTREncoder(inputs, model_config.tiny()).eval()
+    return scene, inputs, encoder
+
+
+def test_extra_padding_changes_nothing(tiny_setup):
+    scene, inputs, encoder = tiny_setup
+    samples = scene_samples(scene, inputs)
+    more = replace(inputs, num_map_tokens=inputs.num_map_tokens + 13,
+                   num_lidar_tokens=inputs.num_lidar_tokens + 5)
+    with torch.no_grad():
+        a = encoder(collate(samples, inputs))
+        b = encoder(collate(samples, more))                      # 18 extra padded tokens
+        c = encoder(collate(samples[:1], inputs))                # another batch composition
+    torch.testing.assert_close(a.agent_tokens, b.agent_tokens, atol=5e-4, rtol=1e-4)
+    torch.testing.assert_close(a.future_states, b.future_states, atol=5e-3, rtol=1e-4)
+    torch.testing.assert_close(a.agent_tokens[:1, : c.agent_tokens.shape[1]], c.agent_tokens,
+                               atol=5e-4, rtol=1e-4)
+
+
+def test_moving_the_world_leaves_encoder_outputs_unchanged(tiny_setup):
+    scene, inputs, encoder = tiny_setup
+    other = moved(scene, -0.6, np.array([-40.0, 120.0, 1.0]))
+    with torch.no_grad():
+        a = encoder(collate(scene_samples(scene, inputs), inputs))
+        b = encoder(collate(scene_samples(other, inputs), inputs))
+    torch.testing.assert_close(a.agent_tokens, b.agent_tokens, atol=2e-3, rtol=1e-3)
+    torch.testing.assert_close(a.future_states, b.future_states, atol=2e-2, rtol=1e-3)
+
+
+def test_gradients_reach_every_parameter(tiny_setup):
+    scene, inputs, _ = tiny_setup
+    torch.manual_seed(0)
+    encoder = MGTREncoder(inputs, model_config.tiny())
+    batch = collate(scene_samples(scene, inputs), inputs)
+    out = encoder(batch)
+    loss = (future_state_loss(out.future_states, batch.agent_future, batch.agent_future_mask,
+                              batch.agent_token_mask)
+            + out.agent_tokens.square().mean() + out.tokens.square().mean())
+    loss.backward()
+    silent = [n for n, p in encoder.named_parameters() if p.grad is None or not p.grad.any()]
+    assert silent == []
+
+
+def test_future_state_loss_by_hand():
+    pred = torch.zeros(1, 2, 3, 4)
+    target = torch.ones(1, 2, 3, 4)
+    mask = torch.tensor([[[True, True, False], [True, True, True]]])
+    agents = torch.tensor([[True, False]])
+    # Only agent 0, steps 0 and 1 count; each step's L1 over 4 channels is 4.
+    assert future_state_loss(pred, target, mask, agents).item() == pytest.approx(4.0)

@@ -1,0 +1,169 @@
+"""Model inputs (Sec. III-A): agent frame, agent and map polylines, LiDAR voxels, search,
+batches."""
+import copy
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mgtr_ref.inputs import config as input_config
+from mgtr_ref.inputs.agent_polylines import agent_polylines
+from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
+from mgtr_ref.inputs.frames import AgentFrame
+from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
+from mgtr_ref.inputs.map_polylines import map_polylines, resample
+from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
+from mgtr_ref.scenario import LaneCenter, LidarSweep, Scenario
+
+
+def moved(scene: Scenario, angle: float, shift) -> Scenario:
+    """The same scene, rotated by ``angle`` about the origin and translated by ``shift``."""
+    s = copy.deepcopy(scene)
+    c, si = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -si], [si, c]])
+    st = s.tracks.states
+    st[..., :2] = st[..., :2] @ rot.T + shift[:2]
+    st[..., 2] += shift[2]
+    st[..., 6] = st[..., 6] + angle
+    st[..., 7:9] = st[..., 7:9] @ rot.T
+    for f in s.map_features:
+        pts = f.position[None] if hasattr(f, "position") else (
+            f.polygon if hasattr(f, "polygon") else f.polyline)
+        pts[..., :2] = pts[..., :2] @ rot.T + shift[:2]
+        pts[..., 2] += shift[2]
+    pose = np.eye(4)
+    pose[:2, :2], pose[:3, 3] = rot, shift
+    s.lidar = LidarSweep(s.lidar.points, s.lidar.labels, pose @ s.lidar.sensor_to_world,
+                         s.lidar.time_index)
+    return s
+
+
+def test_agent_frame_round_trip():
+    frame = AgentFrame(np.array([10.0, -5.0, 1.0]), 0.7)
+    pts = np.random.default_rng(0).normal(size=(5, 3)) * 20
+    local = frame.points(pts)
+    np.testing.assert_allclose(frame.to_world(local[:, :2]), pts[:, :2], atol=1e-4)
+    # The agent's own heading direction becomes +x.
+    np.testing.assert_allclose(frame.vectors(np.array([np.cos(0.7), np.sin(0.7)])), [1, 0],
+                               atol=1e-6)
+
+
+def test_agent_polylines_by_hand(sample_scene):
+    cfg = input_config.tiny()
+    target = sample_scene.tracks_to_predict[0].track_index
+    agents = agent_polylines(sample_scene, target, cfg)
+    assert agents.track_indices[0] == target and agents.features.shape[1:] == (11, 30)
+    now = agents.features[0, -1]
+    np.testing.assert_allclose(now[:3], 0.0, atol=1e-5)                # at the origin
+    np.testing.assert_allclose(now[6:8], [0.0, 1.0], atol=1e-6)        # heading 0: sin, cos
+    speed = np.hypot(*sample_scene.tracks.states[target, 10, 7:9])
+    np.testing.assert_allclose(now[8:10], [speed, 0.0], atol=1e-4)     # velocity along +x
+    assert now[15] == 1.0 and agents.features[1:, :, 15].max() == 0.0  # target flag
+    assert (agents.features[~agents.mask] == 0).all()                  # zero padding
+    # Nearest agents first after the target.
+    d = np.linalg.norm(agents.positions[1:, :2], axis=1)
+    assert (np.diff(d) >= -1e-4).all()
+
+
+def _matched(a, b, kind: str):
+    """a's and b's tokens of one kind, b's reordered to match a's by granularity and position
+    (equidistant tokens may swap places in the nearest-first order)."""
+    feats = "map_points" if kind == "map" else "lidar_features"
+    key_a = getattr(a, f"{kind}_positions") + 1e4 * getattr(a, f"{kind}_granularity")[:, None]
+    key_b = getattr(b, f"{kind}_positions") + 1e4 * getattr(b, f"{kind}_granularity")[:, None]
+    d = np.linalg.norm(key_a[:, None] - key_b[None], axis=-1)
+    return getattr(a, feats), getattr(b, feats)[d.argmin(1)]
+
+
+def test_rotating_and_translating_the_world_changes_no_input(sample_scene):
+    # Keep every token, so that no tie at the selection boundary can differ.
+    cfg = replace(input_config.tiny(), num_map_tokens=10 ** 6, num_lidar_tokens=10 ** 6)
+    other = moved(sample_scene, 1.1, np.array([250.0, -80.0, 3.0]))
+    for a, b in zip(scene_samples(sample_scene, cfg), scene_samples(other, cfg), strict=True):
+        np.testing.assert_allclose(a.agent_features, b.agent_features, atol=2e-3)
+        np.testing.assert_allclose(a.agent_future, b.agent_future, atol=2e-3)
+        np.testing.assert_allclose(*_matched(a, b, "map"), atol=2e-3)
+        np.testing.assert_allclose(*_matched(a, b, "lidar"), atol=2e-3)
+
+
+def test_map_resampling_and_granularities():
+    pts = resample(np.array([[0.0, 0, 0], [20.0, 0, 0]]), 0.5, closed=False)
+    assert len(pts) == 41 and np.allclose(np.diff(pts[:, 0]), 0.5)
+    lane = LaneCenter(id=7, polyline=np.array([[0.0, 0, 0], [20.0, 0, 0]]), speed_limit_mph=30)
+
+    class Scene:  # the fields map_polylines reads
+        map_features = [lane]
+        current_time_index = 10
+        signals = type("S", (), {"at": lambda self, t: np.zeros(0, int),
+                                 "lane_id": np.zeros(0), "state": np.zeros(0)})()
+    maps = map_polylines(Scene(), input_config.paper())
+    # 41 points: 5 polylines of 10 (the last has 1) and 3 of 20 (the last has 1).
+    assert np.bincount(maps.granularity).tolist() == [5, 3]
+    assert maps.point_mask.sum(1).tolist() == [10, 10, 10, 10, 1, 20, 20, 1]
+    np.testing.assert_allclose(maps.points[0, :10, 6], 30 * 0.44704, rtol=1e-6)  # speed m/s
+    np.testing.assert_allclose(maps.positions[0], [2.25, 0, 0])                   # mean point
+
+
+def test_voxel_pooling_averages_non_empty_voxels():
+    cfg = input_config.paper()
+    points = np.array([[0.1, 0.1, 0.1, 1.0], [0.5, 0.1, 0.1, 3.0], [0.1, 0.5, 0.1, 5.0]],
+                      np.float32)
+    keys, feats = voxel_features(points, np.array([18, 18, 1], np.uint8), cfg)
+    assert len(keys) == 3 and feats.shape == (3, 57)
+    np.testing.assert_allclose(np.sort(feats[:, 9]), [1.0, 3.0, 5.0])  # intensity mean
+    pooled_keys, pooled = pool(keys, feats, 2)                          # all in one 0.8 m voxel
+    assert len(pooled_keys) == 1
+    np.testing.assert_allclose(pooled[0, 9], 3.0, rtol=1e-6)
+    np.testing.assert_allclose(pooled[0, 32 + 17], 2 / 3, rtol=1e-6)   # ROAD one-hot fraction
+    np.testing.assert_allclose(pooled[0, 54:57], [0.3333, 0.3333, 0.2], atol=1e-3)
+
+
+def test_lidar_voxels_of_a_sweep(sample_scene):
+    voxels = lidar_voxels(sample_scene.lidar, input_config.paper())
+    counts = np.bincount(voxels.granularity)
+    assert len(counts) == 2 and counts[0] > counts[1] > 0               # 0.8 m finer than 1.6 m
+    assert np.isfinite(voxels.features).all()
+
+
+def test_context_search_by_hand():
+    cfg = input_config.paper()
+    pos, heading = np.array([0.0, 0.0]), 0.0
+    fast = search_centre(pos, heading, np.array([15.0, 0.0]), cfg)
+    still = search_centre(pos, heading, np.array([0.0, 0.0]), cfg)
+    np.testing.assert_allclose(fast, [60.0, 0.0])                      # 4 s x 15 m/s
+    np.testing.assert_allclose(still, [0.0, 0.0])
+    fixed = input_config.InputConfig(context_search="fixed_offset")
+    np.testing.assert_allclose(search_centre(pos, np.pi / 2, np.zeros(2), fixed), [0.0, 30.0],
+                               atol=1e-9)
+    tokens = np.array([[0.0, 0], [10, 0], [50, 0], [61, 1], [100, 0]])
+    assert nearest_tokens(tokens, fast, 2).tolist() == [3, 2]
+    assert nearest_tokens(tokens, still, 2).tolist() == [0, 1]
+    assert nearest_tokens(tokens, still, 9).tolist() == [0, 1, 2, 3, 4]
+
+
+def test_collate_pads_and_masks(sample_scene):
+    cfg = input_config.tiny()
+    samples = scene_samples(sample_scene, cfg)
+    batch = collate(samples, cfg)
+    assert batch.map_points.shape[:2] == (len(samples), cfg.num_map_tokens)
+    assert batch.lidar_features.shape[:2] == (len(samples), cfg.num_lidar_tokens)
+    assert batch.agent_token_mask.sum(1).tolist() == [len(s.agent_types) for s in samples]
+    assert (batch.agent_features[~batch.agent_token_mask] == 0).all()
+
+
+def test_cache_returns_the_same_samples(sample_scene, tmp_path):
+    cfg = input_config.tiny()
+    cache = SampleCache(tmp_path, cfg)
+    first = cache.samples(sample_scene)
+    again = SampleCache(tmp_path, cfg).samples(sample_scene)
+    assert len(list(cache.directory.glob("*.npz"))) == 1
+    for a, b in zip(first, again, strict=True):
+        for name in ("agent_features", "map_points", "lidar_features", "track_id"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    other = SampleCache(tmp_path, input_config.paper())
+    assert other.directory != cache.directory                          # keyed by config
+
+
+def test_bad_config_values_are_refused():
+    with pytest.raises(ValueError, match="context_search"):
+        input_config.InputConfig(context_search="ahead")
