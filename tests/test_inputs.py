@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mgtr_ref.inputs import config as input_config
-from mgtr_ref.inputs.agent_polylines import agent_polylines
+from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
@@ -167,3 +167,27 @@ def test_cache_returns_the_same_samples(sample_scene, tmp_path):
 def test_bad_config_values_are_refused():
     with pytest.raises(ValueError, match="context_search"):
         input_config.InputConfig(context_search="ahead")
+
+
+def test_context_search_on_a_scene(sample_scene):
+    """The kept tokens are exactly the nearest to the search centre; the two searches differ."""
+    cfg = replace(input_config.tiny(), num_map_tokens=40)
+    fixed = replace(cfg, context_search="fixed_offset")
+    maps = map_polylines(sample_scene, cfg)
+    spread = {}
+    for c in (cfg, fixed):
+        for sample, req in zip(scene_samples(sample_scene, c), sample_scene.tracks_to_predict,
+                               strict=True):
+            state = sample_scene.tracks.states[req.track_index, 10]
+            centre = search_centre(state[:2], float(state[6]), state[7:9], c)
+            frame = target_frame(sample_scene, req.track_index)
+            kept = np.linalg.norm(frame.to_world(sample.map_positions[:, :2]) - centre, axis=1)
+            every = np.sort(np.linalg.norm(maps.positions[:, :2] - centre, axis=1))
+            np.testing.assert_allclose(np.sort(kept), every[: c.num_map_tokens], atol=1e-3)
+            spread[c.context_search, req.track_index] = np.linalg.norm(
+                sample.map_positions[:, :2], axis=1).mean()              # distance from agent
+    for req in sample_scene.tracks_to_predict:
+        speed = np.hypot(*sample_scene.tracks.states[req.track_index, 10, 7:9])
+        if speed < 1.0:  # slow agents see context around them, not 30 m ahead
+            assert spread["motion_aware", req.track_index] < spread["fixed_offset",
+                                                                    req.track_index]
