@@ -2,6 +2,11 @@ format: jb-book
 root: intro
 chapters:
   - file: notebooks/01_scenes
+  - file: notebooks/03_polylines
+  - file: notebooks/04_multi_granular_map
+  - file: notebooks/05_lidar_voxel_pooling
+  - file: notebooks/06_motion_aware_context_search
+  - file: notebooks/07_local_attention_encoder
   - file: notebooks/10_metrics
   - file: deviations
   - file: glossary

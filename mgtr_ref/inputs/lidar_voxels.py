@@ -3,7 +3,7 @@
 The paper takes a voxel feature map from a frozen LiDAR segmentation network (LidarMultiNet):
 ``C_l = 32`` features per voxel, concatenated with the 22-class one-hot of the predicted
 segmentation and the 3-D voxel centre, ``C_v = 57`` (Sec. IV-B), then average-pools it twice so
-that voxels are 0.8 m and 1.6 m wide. The learned extractor is its own module (issue 6); until
+that voxels are 0.8 m and 1.6 m wide. The learned extractor is a module still to come; until
 then the **interim** voxel feature below keeps the same 57-d contract:
 
     ====== ===========================================================================

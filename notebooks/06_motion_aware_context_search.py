@@ -1,0 +1,148 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 6. Motion-aware context search
+#
+# **Motivation.** After notebooks 04 and 05 a scene has thousands of map and LiDAR tokens:
+# far too many for a Transformer. Each agent must keep the few hundred that matter to *it*. A
+# pedestrian needs the next 10 m around it; a fast car needs the road 80 m ahead.
+#
+# **The paper (Sec. III-A.3).** "For an agent of interest, we use its current velocity to
+# project a future distance as the context token search prior. Through the projected position,
+# we acquire $\tilde N_m$ nearest map tokens and $\tilde N_l$ nearest LiDAR tokens", with
+# $\tilde N_m = 768$ and $\tilde N_l = 256$ (Sec. IV-B). MTR, the baseline of the ablation,
+# instead searches around a fixed point 30 m ahead of every agent.
+#
+# $$ c_{\text{motion}} = p_{T_0} + \tau\, v_{T_0}, \qquad
+#    c_{\text{fixed}} = p_{T_0} + R(h_{T_0}) \begin{pmatrix} 30 \\ 0 \end{pmatrix} $$
+#
+# The paper does not give $\tau$; we use 4 s, half the prediction horizon, so the kept tokens
+# centre on the middle of the constant-velocity path and reach from now to about 8 s.
+
+# %%
+import copy
+import inspect
+from dataclasses import replace
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+
+# %%
+from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
+
+print(inspect.getsource(search_centre))
+print(inspect.getsource(nearest_tokens))
+
+# %% [markdown]
+# **Check by hand.** A car at 15 m/s heading east searches around (60, 0) m ahead of itself
+# with τ = 4 s; a standing pedestrian around its own position; the fixed offset is always 30 m
+# ahead, whatever the speed.
+
+# %%
+from mgtr_ref.inputs.config import InputConfig, paper
+
+cfg, fixed = paper(), InputConfig(context_search="fixed_offset")
+here = np.zeros(2)
+print("car 15 m/s      :", search_centre(here, 0.0, np.array([15.0, 0.0]), cfg))
+print("pedestrian still:", search_centre(here, 0.0, np.zeros(2), cfg))
+print("fixed offset    :", search_centre(here, 0.0, np.array([15.0, 0.0]), fixed))
+
+# %% [markdown]
+# ## Which tokens do a slow pedestrian and a fast vehicle get?
+# The sample scene's vehicles are slow (it is a crossroads), so we also ask *what if* the
+# first vehicle to predict drove at 20 m/s: we copy the scene and set its current velocity.
+
+# %%
+from mgtr_ref.inputs.agent_polylines import target_frame
+from mgtr_ref.inputs.lidar_voxels import lidar_voxels
+from mgtr_ref.inputs.map_polylines import map_polylines
+from mgtr_ref.io import read_scenarios
+from mgtr_ref.scenario import ObjectType
+
+scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
+types = scene.tracks.object_types
+walker = next(r.track_index for r in scene.tracks_to_predict
+              if types[r.track_index] == ObjectType.PEDESTRIAN)
+driver = next(r.track_index for r in scene.tracks_to_predict
+              if types[r.track_index] == ObjectType.VEHICLE)
+fast_scene = copy.deepcopy(scene)
+heading = fast_scene.tracks.states[driver, 10, 6]
+fast_scene.tracks.states[driver, 10, 7:9] = 20.0 * np.array([np.cos(heading), np.sin(heading)])
+maps, voxels = map_polylines(scene, cfg), lidar_voxels(scene.lidar, cfg)
+small = InputConfig(num_map_tokens=120, num_lidar_tokens=60)    # fewer, to see them
+cases = {"pedestrian": (scene, walker), "vehicle at 20 m/s": (fast_scene, driver)}
+for name, (s, t) in cases.items():
+    state = s.tracks.states[t, 10]
+    print(f"{name}: speed {np.hypot(*state[7:9]):.1f} m/s")
+
+# %%
+fig, axes = plt.subplots(2, 2, figsize=(11, 11))
+for row, (name, (s, t)) in enumerate(cases.items()):
+    state = s.tracks.states[t, 10]
+    for col, c in enumerate((small, replace(small, context_search="fixed_offset"))):
+        ax = axes[row, col]
+        centre = search_centre(state[:2], float(state[6]), state[7:9], c)
+        m = nearest_tokens(maps.positions[:, :2], centre, c.num_map_tokens)
+        ell = nearest_tokens(voxels.positions[:, :2], centre, c.num_lidar_tokens)
+        ax.plot(*maps.positions[:, :2].T, ".", color="0.85", ms=2)
+        ax.plot(*maps.positions[m, :2].T, ".", color="#1e88e5", ms=4, label="kept map tokens")
+        ax.plot(*voxels.positions[ell, :2].T, "s", color="#43a047", ms=3,
+                label="kept LiDAR tokens")
+        ax.plot(*state[:2], "o", color="#d81b60", ms=8, label=name)
+        ax.arrow(*state[:2], *(state[7:9] * 1.0), width=0.4, color="#d81b60")
+        ax.plot(*centre, "x", color="k", ms=10, mew=2, label="search centre")
+        ax.set_title(f"{name}: {c.context_search.replace('_', ' ')}")
+        ax.set_aspect("equal")
+        ax.set_xlim(state[0] - 90, state[0] + 90)
+        ax.set_ylim(state[1] - 90, state[1] + 90)
+        if row == col == 0:
+            ax.legend(loc="lower left", fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# The pedestrian's motion-aware tokens surround it (its crosswalk, the kerb, the near lanes);
+# the fixed offset spends them 30 m ahead, where it will not be for many seconds. For the fast
+# vehicle the motion-aware search reaches 80 m ahead, beyond the fixed 30 m: here it finds
+# the end of this small map's road, and LiDAR returns from the cars near the junction.
+#
+# **Check.** The kept tokens are exactly the nearest to the centre: the farthest kept one is
+# closer than the nearest dropped one.
+
+# %%
+s, t = cases["pedestrian"]
+state = s.tracks.states[t, 10]
+centre = search_centre(state[:2], float(state[6]), state[7:9], small)
+d = np.linalg.norm(maps.positions[:, :2] - centre, axis=1)
+kept = nearest_tokens(maps.positions[:, :2], centre, small.num_map_tokens)
+dropped = np.setdiff1d(np.arange(len(d)), kept)
+print(f"farthest kept {d[kept].max():.2f} m <= nearest dropped {d[dropped].min():.2f} m")
+
+# %% [markdown]
+# ## Summary
+# * Each agent keeps the $\tilde N_m$ map and $\tilde N_l$ LiDAR tokens nearest to a search centre,
+#   over all granularities together.
+# * Motion-aware: the centre is the constant-velocity position after τ = 4 s; the baseline uses
+#   30 m ahead for everyone.
+# * `InputConfig.context_search` switches between them (the ablation's last row).
+#
+# ## Exercises
+# 1. Try τ = 2 s and τ = 8 s for the fast vehicle. What is lost at each end?
+# 2. A car waits at a red light (speed 0) but will drive 60 m in the next 8 s. Which search
+#    serves it better, and what could fix the weakness of the motion-aware one?
+# 3. Count how many of the pedestrian's kept map tokens are fine (10-point) polylines.
