@@ -1,12 +1,14 @@
 """Local (k-nearest) versus dense self-attention: time and peak memory at realistic token counts.
 
-    python benchmarks/local_attention.py [--tokens 1000 2000] [--k 32] [--d 256] [--repeats 3]
+    python benchmarks/local_attention.py [--tokens 1000 2000] [--k 32] [--d 256] [--layers 6]
 
-One encoder layer at the paper's sizes (d = 256, 8 heads, FFN 1024, k = 32), one scene whose
-tokens lie in a 200 m x 200 m square, on the CPU. Each configuration runs in a fresh process;
-memory is the rise of the process's peak resident set during the measured calls, time the best
-of ``--repeats``. "forward" is inference (no gradients), "train" a forward and backward pass.
-The local layer includes its kNN search; both compute the same layer (the same weights).
+The encoder's attention stack at the paper's sizes (6 layers, d = 256, 8 heads, FFN 1024,
+k = 32) on one scene whose tokens lie in a 200 m x 200 m square, on the CPU: local attention
+with its kNN search (done once, as in the encoder) against the same layers computed densely
+(``dense_attention``, global masked attention, the same weights). Each configuration runs in a
+fresh process; memory is the rise of the process's peak resident set from just before the
+first call, time the best of ``--repeats``. "forward" is inference (no gradients), "train" a
+forward and backward pass.
 """
 from __future__ import annotations
 
@@ -23,9 +25,10 @@ from mgtr_ref.model.local_attention import LocalAttentionLayer, dense_attention,
 from mgtr_ref.model.positional_encoding import sine_encoding
 
 
-def _measure(kind: str, mode: str, n: int, k: int, d: int, repeats: int) -> dict:
+def _measure(kind: str, mode: str, n: int, k: int, d: int, repeats: int,
+             layers_count: int) -> dict:
     torch.manual_seed(0)
-    layer = LocalAttentionLayer(d, 8, 4 * d, 0.0)
+    layers = [LocalAttentionLayer(d, 8, 4 * d, 0.0) for _ in range(layers_count)]
     x = torch.randn(1, n, d, requires_grad=mode == "train")
     pos = torch.rand(1, n, 3) * torch.tensor([200.0, 200.0, 3.0])
     mask = torch.ones(1, n, dtype=torch.bool)
@@ -33,11 +36,14 @@ def _measure(kind: str, mode: str, n: int, k: int, d: int, repeats: int) -> dict
 
     def run():
         with torch.set_grad_enabled(mode == "train"):
+            out = x
             if kind == "local":
-                index, valid = knn(pos, mask, k)
-                out = layer(x, pe, index, valid, mask)
+                index, valid = knn(pos, mask, k)                      # κ once, as the encoder
+                for layer in layers:
+                    out = layer(out, pe, index, valid, mask)
             else:
-                out = dense_attention(layer, x, pe, mask)
+                for layer in layers:
+                    out = dense_attention(layer, out, pe, mask)
             if mode == "train":
                 out.square().mean().backward()
 
@@ -59,13 +65,16 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=32)
     ap.add_argument("--d", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--layers", type=int, default=6)
     ap.add_argument("--one", nargs=3, help=argparse.SUPPRESS)  # kind mode n: child process
     args = ap.parse_args()
     if args.one:
         kind, mode, n = args.one
-        print(json.dumps(_measure(kind, mode, int(n), args.k, args.d, args.repeats)))
+        print(json.dumps(_measure(kind, mode, int(n), args.k, args.d, args.repeats,
+                                  args.layers)))
         return
-    print(f"one layer, d={args.d}, 8 heads, k={args.k}, {torch.get_num_threads()} threads")
+    print(f"{args.layers} layers, d={args.d}, 8 heads, k={args.k}, "
+          f"{torch.get_num_threads()} threads")
     print(f"{'N':>6} {'mode':>8} {'local s':>9} {'dense s':>9} {'local MiB':>10} {'dense MiB':>10}")
     for n in args.tokens:
         for mode in ("forward", "train"):
@@ -73,7 +82,8 @@ def main() -> None:
             for kind in ("local", "dense"):
                 out = subprocess.run([sys.executable, __file__, "--one", kind, mode, str(n),
                                       "--k", str(args.k), "--d", str(args.d), "--repeats",
-                                      str(args.repeats)], check=True, capture_output=True,
+                                      str(args.repeats), "--layers", str(args.layers)],
+                                     check=True, capture_output=True,
                                      text=True)
                 res[kind] = json.loads(out.stdout)
             loc, den = res["local"], res["dense"]

@@ -74,16 +74,25 @@ class LocalAttentionLayer(nn.Module):
         x = self.norm2(x + self.drop(self.ffn(x)))
         return x * token_mask[..., None]
 
-    def _attend(self, q, k_all, v_all, index, valid):
-        """Attention of queries (B, c, h, dh) over their gathered neighbours -> (B, c, C)."""
-        b, c = index.shape[:2]
-        keys = gather_tokens(k_all, index).view(b, c, -1, self.h, self.dh)    # (B, c, k, h, dh)
-        values = gather_tokens(v_all, index).view(b, c, -1, self.h, self.dh)
-        scores = (keys * q[:, :, None]).sum(-1) / math.sqrt(self.dh)        # (B, c, k, h)
-        scores = scores.masked_fill(~valid[..., None], float("-inf")).transpose(2, 3)
-        weights = torch.softmax(scores, -1).nan_to_num(0.0)                 # (B, c, h, k)
-        out = self.drop(weights)[..., None, :] @ values.transpose(2, 3)    # (B, c, h, 1, dh)
-        return out.reshape(b, c, -1)
+    def _heads(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, N, C) -> (B·h·N, dh): one row per token and head, for per-head gathering."""
+        b, n, _ = x.shape
+        return x.view(b, n, self.h, self.dh).transpose(1, 2).reshape(b * self.h * n, self.dh)
+
+    def _attend(self, q, k_rows, v_rows, index, valid, n: int):
+        """Queries (B, h, c, dh) over their gathered neighbours -> (B, c, C).
+
+        ``k_rows``, ``v_rows``: (B·h·N, dh) from ``_heads``; index, valid: (B, c, k)."""
+        b, c, k = index.shape
+        offset = torch.arange(b * self.h, device=index.device).view(b, self.h, 1, 1) * n
+        rows = (index[:, None] + offset).reshape(-1)                          # (B·h·c·k,)
+        keys = k_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)    # κ(K)
+        values = v_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)  # κ(V)
+        scores = q[..., None, :] @ keys.transpose(-1, -2) / math.sqrt(self.dh)  # (B,h,c,1,k)
+        scores = scores.masked_fill(~valid[:, None, :, None, :], float("-inf"))
+        weights = torch.softmax(scores, -1).nan_to_num(0.0)                 # all-masked rows -> 0
+        out = self.drop(weights) @ values                                    # (B, h, c, 1, dh)
+        return out.squeeze(-2).transpose(1, 2).reshape(b, c, -1)
 
     def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
         """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
@@ -91,17 +100,17 @@ class LocalAttentionLayer(nn.Module):
         Queries are processed ``chunk`` at a time, so that the gathered neighbourhoods take
         O(chunk·k·C) memory at once."""
         b, n, _ = x.shape
-        q = self.q(x + pe).view(b, n, self.h, self.dh)             # Q = F + PE(F)
-        k_all, v_all = self.k(x + pe), self.v(x)                   # K, V before κ (B, N, C)
-        attended = torch.cat([self._attend(q[:, s: s + chunk], k_all, v_all,
-                                           index[:, s: s + chunk], valid[:, s: s + chunk])
+        q = self.q(x + pe).view(b, n, self.h, self.dh).transpose(1, 2)   # Q = F + PE(F)
+        k_rows, v_rows = self._heads(self.k(x + pe)), self._heads(self.v(x))  # K, V before κ
+        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k_rows, v_rows,
+                                           index[:, s: s + chunk], valid[:, s: s + chunk], n)
                               for s in range(0, n, chunk)], 1)      # (B, N, C)
         return self._finish(x, attended, token_mask)
 
     def attention_weights(self, x, pe, index, valid) -> torch.Tensor:
         """(B, N, heads, k) attention of every token over its neighbours (for pictures)."""
         b, n, _ = x.shape
-        q = self.q(x + pe).view(b, n, self.h, self.dh)
+        q = self.q(x + pe).view(b, n, self.h, self.dh)                      # (B, N, h, dh)
         keys = gather_tokens(self.k(x + pe), index).view(b, n, -1, self.h, self.dh)
         scores = (keys * q[:, :, None]).sum(-1) / math.sqrt(self.dh)        # (B, N, k, h)
         scores = scores.masked_fill(~valid[..., None], float("-inf")).transpose(2, 3)
