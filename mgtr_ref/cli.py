@@ -3,6 +3,7 @@
     mgtr-ref info FILE [--json]                      summarise every scenario of a TFRecord file
     mgtr-ref show FILE [--scenario ID] --out PNG     draw one scenario in bird's-eye view
     mgtr-ref metrics | evaluate | submit             evaluation (``mgtr_ref.cli_metrics``)
+    mgtr-ref goals | describe | train | predict      the model (``mgtr_ref.cli_model``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -35,6 +36,7 @@ import warnings
 from collections import Counter
 
 from mgtr_ref.cli_metrics import add_commands
+from mgtr_ref.cli_model import add_commands as add_model_commands
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
@@ -128,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--no-lidar", action="store_true", help="leave the LiDAR points out")
     show.set_defaults(run=_show)
     add_commands(sub)
+    add_model_commands(sub)
     return parser
 
 

@@ -1,0 +1,134 @@
+"""The model commands of ``mgtr-ref`` (registered by ``mgtr_ref.cli``).
+
+    mgtr-ref goals --data FILE [FILE ...] --k 64 --out goals.npz     K-means intention goals
+    mgtr-ref describe --preset paper|laptop|tiny [--ablation ROW] [--json]
+    mgtr-ref train --preset tiny --data FILE [FILE ...] --out RUN_DIR [--epochs N]
+    mgtr-ref predict --checkpoint RUN_DIR/checkpoint.pt --data FILE --out P.npz [--png DIR]
+
+``describe --json`` prints ``{"config": {...every field...}, "parameters": {module: count},
+"total_parameters": int}``. ``predict`` writes the ``Predictions`` file of
+``mgtr_ref.predictions`` (arrays ``scenario_id``, ``track_id``, ``trajectory`` (P, 6, 80, 2) in
+the world frame, ``score`` (P, 6) probabilities summing to 1), and with ``--png`` one picture
+per scenario.
+
+Deviations from the paper: none (not part of the paper).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def _config(args):
+    from mgtr_ref.model.mgtr import PRESETS, ablation
+
+    config = PRESETS[args.preset]()
+    return ablation(config, args.ablation) if getattr(args, "ablation", None) else config
+
+
+def _goals(args) -> None:
+    from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type, save_goals
+    from mgtr_ref.training import read_all
+
+    goals = compute_goals(endpoints_by_type(read_all(args.data)), args.k, args.seed)
+    save_goals(args.out, goals)
+    print(f"wrote {args.out}: {goals.shape[1]} goals for vehicle, pedestrian, cyclist")
+
+
+def parameter_counts(model) -> dict[str, int]:
+    """Parameters per top-level part of the encoder and decoder."""
+    counts = {}
+    for part in ("encoder", "decoder"):
+        for name, module in getattr(model, part).named_children():
+            counts[f"{part}.{name}"] = sum(p.numel() for p in module.parameters())
+    return counts
+
+
+def _describe(args) -> None:
+    from mgtr_ref.model.mgtr import MGTR
+
+    config = _config(args)
+    model = MGTR(config, np.zeros((3, config.decoder.num_goals, 2), np.float32))
+    counts = parameter_counts(model)
+    total = sum(p.numel() for p in model.parameters())
+    if args.json:
+        print(json.dumps({"config": config.to_dict(), "parameters": counts,
+                          "total_parameters": total}, indent=1))
+        return
+    for part, values in config.to_dict().items():
+        print(f"[{part}]")
+        for key, value in values.items():
+            print(f"  {key} = {value}")
+    print("[parameters]")
+    for name, count in counts.items():
+        print(f"  {name:<28}{count:>12,d}")
+    print(f"  {'total':<28}{total:>12,d}")
+
+
+def _train(args) -> None:
+    from mgtr_ref.model.intention_goals import load_goals
+    from mgtr_ref.training import train
+
+    goals = load_goals(args.goals) if args.goals else None
+    model = train(_config(args), args.data, args.out, goals=goals, device=args.device,
+                  epochs=args.epochs)
+    last = model.history[-1]
+    print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
+          f"{last['samples_per_s']:.1f} samples/s; wrote {Path(args.out) / 'checkpoint.pt'}")
+
+
+def _predict(args) -> None:
+    from mgtr_ref.training import load_checkpoint, predict_scenarios, read_all
+
+    model = load_checkpoint(args.checkpoint, args.device)
+    scenarios = read_all(args.data)
+    predictions = predict_scenarios(model, scenarios)
+    predictions.save(args.out)
+    print(f"wrote {args.out}: {len(predictions)} agent(s) in {len(scenarios)} scenario(s)")
+    if args.png:
+        from mgtr_ref.viz import save_scenario_png
+
+        Path(args.png).mkdir(parents=True, exist_ok=True)
+        for scenario in scenarios:  # one picture each
+            index_of = {int(t): i for i, t in enumerate(scenario.tracks.ids)}
+            rows = np.flatnonzero(predictions.scenario_id == scenario.scenario_id)
+            shown = {index_of[int(predictions.track_id[r])]:
+                     (predictions.trajectory[r], predictions.score[r]) for r in rows}
+            save_scenario_png(scenario, Path(args.png) / f"{scenario.scenario_id}.png",
+                              predictions=shown)
+        print(f"wrote {len(scenarios)} picture(s) to {args.png}")
+
+
+def add_commands(sub) -> None:
+    """Register ``goals``, ``describe``, ``train`` and ``predict``."""
+    from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS
+
+    goals = sub.add_parser("goals", help="K-means intention goals from a training split")
+    goals.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+    goals.add_argument("--k", type=int, default=64, help="goals per agent type (paper: 64)")
+    goals.add_argument("--seed", type=int, default=0)
+    goals.add_argument("--out", required=True, help=".npz file to write")
+    goals.set_defaults(run=_goals)
+    for name, run, text in (("describe", _describe, "print a preset's config and parameters"),
+                            ("train", _train, "train MGTR on scenario files")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--preset", choices=sorted(PRESETS), default="tiny")
+        p.add_argument("--ablation", choices=ABLATION_ROWS, help="a row of Table III")
+        p.set_defaults(run=run)
+        if name == "describe":
+            p.add_argument("--json", action="store_true")
+        else:
+            p.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+            p.add_argument("--out", required=True, help="run directory")
+            p.add_argument("--epochs", type=int, help="override the preset's epochs")
+            p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
+            p.add_argument("--device", default="cpu", help="cpu or cuda")
+    pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
+    pred.add_argument("--checkpoint", required=True)
+    pred.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+    pred.add_argument("--out", required=True, help="predictions .npz to write")
+    pred.add_argument("--png", help="directory for one picture per scenario")
+    pred.add_argument("--device", default="cpu")
+    pred.set_defaults(run=_predict)

@@ -1,0 +1,193 @@
+"""Decoder, losses, inference and the whole model (Sec. III-C, III-D), training and commands."""
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from mgtr_ref.cli import main
+from mgtr_ref.inputs.frames import AgentFrame
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.model.decoder import nearest_to_points
+from mgtr_ref.model.inference import nms, to_world
+from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
+from mgtr_ref.model.losses import assign_modes, gmm_nll
+from mgtr_ref.model.mgtr import ABLATION_ROWS, MGTR, ablation, paper, tiny
+from mgtr_ref.predictions import Predictions
+from mgtr_ref.training import load_checkpoint
+
+SAMPLES = "data_samples/handmade_intersection.tfrecord"
+
+
+def test_gmm_nll_equals_torch_distributions():
+    torch.manual_seed(0)
+    mu, target = torch.randn(5, 3, 2) * 3, torch.randn(5, 3, 2) * 3
+    log_s = torch.rand(5, 3, 2) * 2 - 1                                  # within the clip range
+    rho = torch.rand(5, 3) * 0.8 - 0.4
+    params = torch.cat([mu, log_s, rho[..., None]], -1)
+    s = log_s.exp()
+    cov = torch.stack([torch.stack([s[..., 0] ** 2, rho * s[..., 0] * s[..., 1]], -1),
+                       torch.stack([rho * s[..., 0] * s[..., 1], s[..., 1] ** 2], -1)], -2)
+    ref = -torch.distributions.MultivariateNormal(mu, cov).log_prob(target)   # (5, 3)
+    mask = torch.tensor([[1, 1, 0]] * 5, dtype=torch.float32)
+    torch.testing.assert_close(gmm_nll(params, target, mask), (ref * mask).sum(-1))
+
+
+def brute_force_nms(probs, ends, threshold, m):
+    picks, alive = [], list(range(len(probs)))
+    for _ in range(m):
+        pool = [i for i in alive if i not in picks] or [i for i in range(len(probs))
+                                                         if i not in picks]
+        best = max(pool, key=lambda i: (probs[i], -i))
+        picks.append(best)
+        alive = [i for i in alive if np.linalg.norm(ends[i] - ends[best]) > threshold]
+    return picks
+
+
+def test_nms_against_brute_force():
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        k = int(rng.integers(6, 20))
+        probs = rng.dirichlet(np.ones(k))
+        ends = rng.normal(size=(k, 2)) * (2 if trial % 2 else 8)
+        got = nms(torch.tensor(probs)[None], torch.tensor(ends)[None],
+                  torch.tensor([2.5]), 6)[0].tolist()
+        assert got == brute_force_nms(probs, ends, 2.5, 6)
+        assert len(set(got)) == 6                                          # never a duplicate
+
+
+def test_trajectory_aware_search_picks_tokens_near_the_path():
+    torch.manual_seed(1)
+    tokens = torch.rand(1, 200, 2) * 100
+    mask = torch.ones(1, 200, dtype=torch.bool)
+    mask[0, 150:] = False
+    path = torch.stack([torch.linspace(0, 100, 8), torch.full((8,), 50.0)], -1)[None, None]
+    index, valid = nearest_to_points(tokens, mask, path, 10)
+    d = torch.cdist(tokens[0], path[0, 0]).amin(1).masked_fill(~mask[0], 1e9)
+    assert set(index[0, 0].tolist()) == set(torch.argsort(d)[:10].tolist()) and valid.all()
+
+
+def test_assignment_rules():
+    goals = torch.tensor([[[0.0, 0.0], [10.0, 0.0], [20.0, 5.0]]])
+    future = torch.zeros(1, 4, 4)
+    future[0, :, 0] = torch.tensor([3.0, 6.0, 9.0, 30.0])
+    mask = torch.tensor([[True, True, True, False]])                     # end at x = 9
+    traj = torch.zeros(1, 3, 4, 7)
+    traj[0, 2, :, 0] = torch.tensor([3.0, 6.0, 9.0, 0.0])                # mode 2 fits best
+    assert assign_modes("nearest_goal", goals, traj, future, mask).item() == 1
+    assert assign_modes("best_mode", goals, traj, future, mask).item() == 2
+
+
+def test_to_world_inverts_the_agent_frame():
+    frame = AgentFrame(np.array([5.0, -3.0, 0.0]), 2.0)
+    world = np.random.default_rng(0).normal(size=(4, 2)) * 10
+    local = frame.points(np.c_[world, np.zeros(4)])[:, :2]
+    back = to_world(torch.tensor(local)[None], torch.tensor(frame.origin)[None],
+                    torch.tensor([frame.heading]))
+    np.testing.assert_allclose(back[0].numpy(), world, atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(sample_scene):
+    from mgtr_ref.io import read_scenarios
+
+    cfg = tiny()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        goals = compute_goals(endpoints_by_type(read_scenarios(SAMPLES)), cfg.decoder.num_goals)
+    torch.manual_seed(0)
+    return MGTR(cfg, goals), collate(scene_samples(sample_scene, cfg.inputs), cfg.inputs)
+
+
+def test_decoder_outputs_have_the_documented_shapes(tiny_model):
+    model, batch = tiny_model
+    model.eval()
+    with torch.no_grad():
+        enc, dec = model(batch)
+    b, k, t = len(batch.scenario_id), model.config.decoder.num_goals, 80
+    assert len(dec.logits) == model.config.decoder.num_layers
+    for logits, traj in zip(dec.logits, dec.trajectories, strict=True):
+        assert logits.shape == (b, k) and traj.shape == (b, k, t, 7)
+        assert torch.isfinite(logits).all() and torch.isfinite(traj).all()
+    pred = model.predict(batch)
+    assert pred.trajectory.shape == (b, 6, 80, 2)
+    np.testing.assert_allclose(pred.score.sum(1), 1.0, rtol=1e-5)
+
+
+def test_every_parameter_gets_a_gradient(tiny_model):
+    model, batch = tiny_model
+    model.train()
+    model.zero_grad()
+    model.loss(batch)["total"].backward()
+    silent = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.any()]
+    assert silent == []
+
+
+def test_one_batch_can_be_overfit(tiny_model):
+    model, batch = tiny_model
+    torch.manual_seed(0)
+    model = MGTR(model.config, model.decoder.goals)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        loss = model.loss(batch)["total"]
+        first = loss.item() if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        opt.step()
+    assert loss.item() < first / 50, (first, loss.item())
+
+
+def test_ablation_rows(sample_scene):
+    cfgs = {row: ablation(tiny(), row) for row in ABLATION_ROWS}
+    assert cfgs["baseline"].inputs.map_polyline_points == (20,)
+    assert cfgs["baseline"].inputs.num_lidar_tokens == 0 and not cfgs["baseline"].encoder.use_lidar
+    assert cfgs["baseline"].inputs.context_search == "fixed_offset"
+    assert cfgs["multi_granular_map"].inputs.map_polyline_points == (10, 20)
+    assert cfgs["multi_granular_lidar"].encoder.use_lidar
+    assert cfgs["motion_aware_search"].inputs.context_search == "motion_aware"
+    for cfg in cfgs.values():  # every row runs
+        model = MGTR(cfg, np.zeros((3, cfg.decoder.num_goals, 2), np.float32))
+        batch = collate(scene_samples(sample_scene, cfg.inputs), cfg.inputs)
+        assert torch.isfinite(model.loss(batch)["total"])
+
+
+def test_paper_preset_forward_and_backward_on_one_scene(sample_scene):
+    cfg = paper()
+    torch.manual_seed(0)
+    model = MGTR(cfg, np.random.default_rng(0).normal(size=(3, 64, 2)).astype(np.float32) * 20)
+    batch = collate(scene_samples(sample_scene, cfg.inputs), cfg.inputs)
+    loss = model.loss(batch)["total"]
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert sum(p.numel() for p in model.parameters()) > 10_000_000
+
+
+def test_train_predict_describe_commands(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--data", SAMPLES, "--out", str(run),
+                 "--epochs", "2"]) == 0
+    assert (run / "checkpoint.pt").exists()
+    model = load_checkpoint(run / "checkpoint.pt")
+    assert [h["epoch"] for h in model.history] == [1, 2]
+    out = tmp_path / "p.npz"
+    assert main(["predict", "--checkpoint", str(run / "checkpoint.pt"), "--data", SAMPLES,
+                 "--out", str(out), "--png", str(tmp_path / "png")]) == 0
+    pred = Predictions.load(out)
+    assert pred.trajectory.shape == (12, 6, 80, 2)
+    assert len(list((tmp_path / "png").glob("*.png"))) == 3
+    assert main(["evaluate", "--predictions", str(out), "--data", SAMPLES, "--json"]) == 0
+    capsys.readouterr()
+    assert main(["describe", "--preset", "tiny", "--json"]) == 0
+    described = json.loads(capsys.readouterr().out)
+    assert described["total_parameters"] == sum(described["parameters"].values())
+    assert set(described["config"]) == {"inputs", "encoder", "decoder", "loss", "train"}
+
+
+def test_checkpoint_loading_refuses_pickled_objects(tmp_path):
+    path = tmp_path / "bad.pt"
+    torch.save({"config": object.__new__(Predictions)}, path)
+    with pytest.raises(ValueError, match="not a weights-only MGTR checkpoint"):
+        load_checkpoint(path)
