@@ -7,6 +7,8 @@ chapters:
   - file: notebooks/05_lidar_voxel_pooling
   - file: notebooks/06_motion_aware_context_search
   - file: notebooks/07_local_attention_encoder
+  - file: notebooks/08_intention_goals_decoder
+  - file: notebooks/09_gmm_losses_nms
   - file: notebooks/10_metrics
   - file: deviations
   - file: glossary

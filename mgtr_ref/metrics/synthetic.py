@@ -17,6 +17,7 @@ from mgtr_ref.metrics.config import CHALLENGE
 # (length, width) mean box size per WOMD object type (unset, vehicle, pedestrian, cyclist, other)
 BOX_SIZE = np.array([[1.0, 1.0], [4.6, 1.9], [0.8, 0.8], [1.8, 0.7], [2.0, 1.5]])
 TYPICAL_SPEED = np.array([2.0, 9.0, 1.3, 5.0, 3.0])  # m/s
+TYPICAL_ACCEL = np.array([0.3, 0.8, 0.15, 0.4, 0.3])  # m/s², standard deviation
 
 
 def kinematic_tracks(rng, object_type: np.ndarray, steps: int = 91, dt: float = 0.1):
@@ -24,7 +25,7 @@ def kinematic_tracks(rng, object_type: np.ndarray, steps: int = 91, dt: float = 
     a = len(object_type)
     speed0 = TYPICAL_SPEED[object_type] * rng.uniform(0, 1.6, a)
     speed0[rng.random(a) < 0.15] = 0.0                                   # some stand still
-    accel = rng.normal(0, 0.8, a)
+    accel = rng.normal(0, 1, a) * TYPICAL_ACCEL[object_type]
     yaw_rate = rng.choice([0.0, 0.02, -0.02, 0.2, -0.2, 0.45, -0.45], a) * rng.uniform(0.5, 1.5, a)
     heading0 = rng.uniform(-np.pi, np.pi, a)
     t = np.arange(steps) * dt                                            # (T,)

@@ -85,8 +85,8 @@ def tiny() -> MGTRConfig:
                       decoder=DecoderConfig(num_goals=8, num_layers=2, num_heads=4, ffn_dim=64,
                                             dropout=0.0, num_motion_tokens=24,
                                             num_trajectory_tokens=12),
-                      train=TrainConfig(batch_size=4, learning_rate=1e-3, epochs=30,
-                                        decay_start_epoch=20))
+                      train=TrainConfig(batch_size=4, learning_rate=3e-3, epochs=150,
+                                        decay_start_epoch=120, decay_every=10))
 
 
 PRESETS = {"paper": paper, "laptop": laptop, "tiny": tiny}

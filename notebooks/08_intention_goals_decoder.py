@@ -1,0 +1,152 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 8. Intention goals and the decoder
+#
+# **Motivation.** Regressing "the future" directly averages modes: halfway between turning
+# left and going straight is nowhere. MGTR instead asks $K$ separate *intention queries*,
+# each anchored at a typical destination (an intention goal), to propose one future each.
+#
+# **The paper (Sec. III-C).** "We generate $\mathcal K$ representative intention goals by
+# adopting K-means clustering algorithm on endpoints of ground truth trajectories for different
+# types of agents. Each intention goal represents an implicit motion mode, which can be modeled
+# as a learnable positional embedding." Each decoder layer then runs self-attention among the
+# $K$ queries (Eq. 4, content starting at zero), cross-attention to the context tokens chosen
+# by $\gamma = \eta \cup \theta$ (Eqs. 5-6), and GMM heads; "the endpoints of predicted
+# trajectories will be used for positional embedding in the next decoder layer".
+
+# %%
+import inspect
+import tempfile
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+
+# %% [markdown]
+# ## K-means goals per agent type
+# `mgtr-ref goals --data TRAIN_FILES --k 64 --out goals.npz` clusters the 8 s endpoints, in
+# each agent's own frame, of every agent to predict. The three included scenes have only 12
+# such agents, so here synthetic kinematic tracks (`mgtr_ref.metrics.synthetic`) stand in for a
+# training split.
+
+# %%
+from mgtr_ref.inputs.frames import AgentFrame
+from mgtr_ref.metrics.synthetic import kinematic_tracks
+from mgtr_ref.model.intention_goals import compute_goals
+
+print(inspect.getsource(compute_goals))
+endpoints = {}
+for kind in (1, 2, 3):                              # vehicle, pedestrian, cyclist
+    tracks = kinematic_tracks(rng, np.full(1500, kind))           # (1500, 91, 7)
+    ends = []
+    for track in tracks:
+        frame = AgentFrame(np.r_[track[10, :2], 0.0], float(track[10, 4]))
+        ends.append(frame.points(np.r_[track[90, :2], 0.0])[:2])
+    endpoints[kind] = np.array(ends)
+goals = compute_goals(endpoints, k=64)
+print("goals (types, K, 2):", goals.shape)
+
+# %%
+fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+for ax, kind, name in zip(axes, (1, 2, 3), ("vehicle", "pedestrian", "cyclist"), strict=True):
+    ax.plot(*endpoints[kind].T, ".", color="0.8", ms=2, label="8 s endpoints")
+    ax.plot(*goals[kind - 1].T, "o", color="#d81b60", ms=4, label="64 K-means goals")
+    ax.plot(0, 0, "k>", ms=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{name}: agent frame, heading +x")
+axes[0].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Check.** The goals spread as far as the endpoints of each type do: pedestrians' within
+# about 40 m, vehicles' several times further.
+
+# %%
+for kind, name in ((1, "vehicle"), (2, "pedestrian"), (3, "cyclist")):
+    print(f"{name:>10}: farthest endpoint {np.linalg.norm(endpoints[kind], axis=1).max():6.1f} m,"
+          f" farthest goal {np.linalg.norm(goals[kind - 1], axis=1).max():6.1f} m")
+
+# %% [markdown]
+# ## A decoder layer
+# Self-attention among the queries (skipped in the first layer, whose query content is all
+# zeros), cross-attention to the keys γ, a fusion with the target agent's token:
+
+# %%
+from mgtr_ref.model.decoder import DecoderLayer, MGTRDecoder
+
+print(inspect.getsource(DecoderLayer.forward))
+print(inspect.getsource(MGTRDecoder._context))
+
+# %% [markdown]
+# ## How the queries move through the layers
+# A `tiny` model (8 goals, 2 decoder layers) trained briefly on the included scenes. Each
+# query starts at its goal (layer 1); layer 2 starts from the endpoint layer 1 predicted.
+
+# %%
+from dataclasses import replace
+
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.model.mgtr import tiny
+from mgtr_ref.training import read_all, train
+
+data = ["../data_samples/handmade_intersection.tfrecord"]
+cfg = tiny()
+cfg = replace(cfg, decoder=replace(cfg.decoder, num_layers=3))
+with tempfile.TemporaryDirectory() as run:
+    model = train(cfg, data, run, epochs=80, progress=False)
+scene = read_all(data)[0]
+batch = collate(scene_samples(scene, cfg.inputs), cfg.inputs)
+model.eval()
+with torch.no_grad():
+    enc, dec = model(batch)
+sample = 0
+fig, ax = plt.subplots(figsize=(7, 6))
+colors = plt.cm.viridis(np.linspace(0, 1, len(dec.query_positions) + 1))
+for layer, pos in enumerate(dec.query_positions):
+    ax.plot(*pos[sample].T, "o", color=colors[layer], ms=6, label=f"layer {layer + 1} query")
+final = dec.trajectories[-1][sample, :, -1, :2]
+ax.plot(*final.T, "x", color=colors[-1], ms=8, mew=2, label="final endpoints")
+for k in range(final.shape[0]):
+    path = [p[sample, k].tolist() for p in dec.query_positions] + [final[k].tolist()]
+    ax.plot(*np.array(path).T, color="0.6", lw=0.8)
+truth = batch.agent_future[sample, 0][batch.agent_future_mask[sample, 0]]
+ax.plot(*truth[:, :2].T, "--", color="#d81b60", label="true future")
+ax.plot(0, 0, "k>", ms=10)
+ax.set_aspect("equal", adjustable="datalim")
+ax.legend(fontsize=8)
+ax.set_title("queries of one agent, layer by layer (its frame)")
+plt.show()
+
+# %% [markdown]
+# After so short a training on 12 agents the queries all drift to one compromise endpoint:
+# telling the modes apart needs a real training split (and the classification loss that
+# rewards the right mode), not 12 examples.
+#
+# ## Summary
+# * Intention goals: K-means centres of 8 s endpoints per type, in the agent frame.
+# * Each query carries a learned embedding of its position: the goal, then its own predicted
+#   endpoint from the layer before.
+# * Keys γ: tokens near the agent's motion-aware search centre (θ), tokens near the query's
+#   predicted path (η), and the agent's own token.
+#
+# ## Exercises
+# 1. Compute goals with `k=16`. Which manoeuvres lose their own goal first?
+# 2. Why does the first layer need no self-attention?
+# 3. Plot the η keys of one query at layer 1 and at the last layer: how do they move?

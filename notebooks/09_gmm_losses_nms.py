@@ -1,0 +1,160 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 9. GMM heads, the losses, hard assignment and NMS, and a first training run
+#
+# **Motivation.** The future is multimodal: at a junction a car may go straight, left or
+# right. MGTR predicts $K$ candidate trajectories, each a sequence of 2-D Gaussians with a
+# probability, learns them with a loss that trains *one* candidate per example, and keeps 6
+# distinct candidates at the end.
+#
+# **The paper (Sec. III-C.3, III-D, IV-B).** Per decoder layer, $p = \mathrm{MLP}(F_d^j) \in
+# \mathbb{R}^K$ and $\mathcal{T}_{target} = \mathrm{MLP}(F_d^j) \in \mathbb{R}^{K \times T \times
+# 7}$ (GMM parameters and velocity). The loss is $\mathcal{L}_{aux} + \mathcal{L}_{cls} +
+# \mathcal{L}_{GMM}$ with "a hard-assignment strategy that selects the best matching mode".
+# NMS leaves 6 trajectories.
+
+# %%
+import inspect
+import tempfile
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+
+# %% [markdown]
+# ## The bivariate Gaussian and its negative log-likelihood
+# Each step of each mode is $\mathcal N(\mu, \Sigma)$ with
+# $\Sigma = \begin{pmatrix}\sigma_x^2 & \rho\sigma_x\sigma_y\\ \rho\sigma_x\sigma_y &
+# \sigma_y^2\end{pmatrix}$; the head outputs $\mu_x, \mu_y, \log\sigma_x, \log\sigma_y, \rho$.
+
+# %%
+from mgtr_ref.model.losses import gmm_nll
+
+print(inspect.getsource(gmm_nll))
+
+# %% [markdown]
+# **Check against `torch.distributions`.**
+
+# %%
+params = torch.tensor([[[1.0, 2.0, np.log(0.5), np.log(2.0), 0.3]]])
+target = torch.tensor([[[1.5, 1.0]]])
+ours = gmm_nll(params, target, torch.ones(1, 1))
+sx, sy, r = 0.5, 2.0, 0.3
+cov = torch.tensor([[sx * sx, r * sx * sy], [r * sx * sy, sy * sy]])
+ref = -torch.distributions.MultivariateNormal(torch.tensor([1.0, 2.0]), cov).log_prob(
+    torch.tensor([1.5, 1.0]))
+print(f"ours {ours.item():.5f}   torch.distributions {ref.item():.5f}")
+
+# %%
+xs, ys = np.meshgrid(np.linspace(-2, 4, 121), np.linspace(-4, 8, 121))
+grid = torch.tensor(np.stack([xs, ys], -1), dtype=torch.float32)
+nll = gmm_nll(params.expand(121, 121, 5)[..., None, :], grid[..., None, :],
+              torch.ones(121, 121, 1)).numpy()
+fig, ax = plt.subplots(figsize=(5, 5))
+cs = ax.contourf(xs, ys, np.exp(-nll), levels=12, cmap="Blues")
+ax.plot(1.5, 1.0, "r*", ms=12, label="true position")
+ax.plot(1.0, 2.0, "k+", ms=12, label="mean μ")
+ax.set_aspect("equal")
+ax.legend()
+ax.set_title("density of one step (σx = 0.5, σy = 2, ρ = 0.3)")
+plt.show()
+
+# %% [markdown]
+# ## Hard assignment: which mode learns this example?
+# Only one of the $K$ modes gets the GMM and velocity losses and is the class of the
+# cross-entropy. Our default follows MTR's code: the mode whose **intention goal** is nearest
+# to the true endpoint; `LossConfig(assignment="best_mode")` picks the mode whose prediction is
+# closest instead.
+
+# %%
+from mgtr_ref.model.losses import assign_modes
+
+print(inspect.getsource(assign_modes))
+
+# %% [markdown]
+# ## NMS: 6 distinct trajectories out of K
+# Greedy: take the most probable candidate, drop all candidates whose endpoints are within
+# 2.5 m of it, repeat six times.
+
+# %%
+from mgtr_ref.model.inference import nms
+
+print(inspect.getsource(nms))
+ends = torch.tensor(np.concatenate([rng.normal([30, 0], 1.5, (20, 2)),
+                                    rng.normal([20, 15], 1.5, (14, 2)),
+                                    rng.normal([22, -12], 3.0, (30, 2))]), dtype=torch.float32)
+probs = torch.softmax(torch.tensor(rng.normal(0, 1, 64), dtype=torch.float32), 0)
+picks = nms(probs[None], ends[None], torch.tensor([2.5]), 6)[0]
+fig, ax = plt.subplots(figsize=(6, 5))
+ax.scatter(*ends.T, s=2000 * probs, c="0.6", label="64 candidate endpoints (area = p)")
+for rank, i in enumerate(picks.tolist()):
+    ax.add_patch(plt.Circle(ends[i].tolist(), 2.5, fill=False, color="#d81b60"))
+    ax.annotate(str(rank + 1), ends[i].tolist(), color="#d81b60", fontsize=11)
+ax.set_aspect("equal")
+ax.legend(loc="lower left", fontsize=8)
+ax.set_title("NMS: the 6 picks (numbered) and their 2.5 m suppression radius")
+plt.show()
+print("picked candidates:", picks.tolist())
+
+# %% [markdown]
+# ## A first training run
+# The `tiny` preset (150 epochs) trained on the three included scenes, 12 agents to predict,
+# for about 20 s: it fits these 12 futures, which says nothing yet about new scenes.
+
+# %%
+from mgtr_ref.model.mgtr import tiny
+from mgtr_ref.training import predict_scenarios, read_all, train
+
+data = ["../data_samples/handmade_intersection.tfrecord"]
+with tempfile.TemporaryDirectory() as run:
+    model = train(tiny(), data, run, progress=False)
+losses = [h["loss"] for h in model.history]
+print(f"{len(losses)} epochs; the loss fell more than 10x: {losses[-1] < losses[0] / 10}")
+fig, ax = plt.subplots(figsize=(6, 3.5))
+ax.semilogy(np.arange(1, len(losses) + 1), losses)
+ax.set_xlabel("epoch")
+ax.set_ylabel("training loss")
+ax.set_title("tiny preset on the 12 agents of the sample scenes")
+plt.show()
+
+# %%
+from mgtr_ref.viz import draw_scenario
+
+scenes = read_all(data)
+pred = predict_scenarios(model, scenes[:1])
+scene = scenes[0]
+index_of = {int(t): i for i, t in enumerate(scene.tracks.ids)}
+shown = {index_of[int(pred.track_id[r])]: (pred.trajectory[r], pred.score[r])
+         for r in range(len(pred))}
+fig, ax = plt.subplots(figsize=(7, 7))
+draw_scenario(scene, ax, predictions=shown, legend=False)
+ax.set_title("6 predicted trajectories per agent (orange) after the short training")
+plt.show()
+
+# %% [markdown]
+# ## Summary
+# * Each mode is a sequence of 2-D Gaussians; the GMM loss is their exact negative
+#   log-likelihood (checked against `torch.distributions`).
+# * Hard assignment trains one mode per example; the classifier learns which.
+# * Greedy endpoint NMS keeps 6 distinct trajectories, renormalised to probabilities.
+#
+# ## Exercises
+# 1. Train with `LossConfig(assignment="best_mode")`. How does the loss curve change?
+# 2. Set the NMS radius to 10 m for the picture above. How many clusters survive?
+# 3. Why are log σ and ρ clipped (see `LOG_SIGMA_RANGE`, `RHO_RANGE`)?
