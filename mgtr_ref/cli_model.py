@@ -7,9 +7,10 @@
 
 ``describe --json`` prints ``{"config": {...every field...}, "parameters": {module: count},
 "total_parameters": int}``. ``predict`` writes the ``Predictions`` file of
-``mgtr_ref.predictions`` (arrays ``scenario_id``, ``track_id``, ``trajectory`` (P, 6, 80, 2) in
-the world frame, ``score`` (P, 6) probabilities summing to 1), and with ``--png`` one picture
-per scenario.
+``mgtr_ref.predictions`` (arrays ``scenario_id`` (P,), ``track_id`` (P,) WOMD track ids,
+``track_index`` (P,) indices into the scenario's tracks, ``trajectory`` (P, 6, 80, 2) in the
+world frame, ``score`` (P, 6) probabilities summing to 1), and with ``--png`` one picture per
+scenario.
 
 Deviations from the paper: none (not part of the paper).
 """

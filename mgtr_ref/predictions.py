@@ -9,11 +9,12 @@ submission writer and the pictures one ``Predictions``::
                                  the current one: T = 80 (10 Hz, 0.1 ... 8.0 s) or
                                  T = 16 (2 Hz, 0.5 ... 8.0 s)
     score        (P, K) float32  confidence of each mode (need not sum to one; see below)
+    track_index  (P,) int64      optional: index into ``Scenario.tracks`` (-1 where unknown)
 
 Scores are used as given: the official mAP compares them *across agents*, so calibration
 matters and a renormalisation changes mAP (``notebooks/10_metrics``). ``save`` / ``load`` use an
-uncompressed ``.npz`` with exactly these four arrays; ``load`` checks every shape and value and
-names the file and the array in its errors.
+uncompressed ``.npz`` with these arrays (``track_index`` only when known); ``load`` checks
+every shape and value and names the file and the array in its errors.
 
 Deviations from the paper: none (the paper does not describe file formats).
 """
@@ -42,6 +43,7 @@ class Predictions:
     track_id: np.ndarray
     trajectory: np.ndarray
     score: np.ndarray
+    track_index: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_predictions(self, "predictions")
@@ -61,7 +63,8 @@ class Predictions:
         fd, tmp = tempfile.mkstemp(dir=path.parent or ".", suffix=".part")
         try:
             with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **{name: getattr(self, name) for name in FIELDS})
+                extra = {} if self.track_index is None else {"track_index": self.track_index}
+                np.savez(fh, **{name: getattr(self, name) for name in FIELDS}, **extra)
             os.replace(tmp, path)
         except BaseException:
             os.unlink(tmp)
@@ -82,7 +85,8 @@ class Predictions:
             raise PredictionsError(f"{path}: missing array {missing[0]!r} (need {FIELDS})")
         arrays["scenario_id"] = np.asarray(arrays["scenario_id"]).astype(str)
         try:
-            return cls(**{name: arrays[name] for name in FIELDS})
+            return cls(**{name: arrays[name] for name in FIELDS},
+                       track_index=arrays.get("track_index"))
         except PredictionsError as exc:
             raise PredictionsError(str(exc).replace("predictions:", f"{path}:", 1)) from None
 
@@ -93,6 +97,11 @@ def check_predictions(p: Predictions, source: str) -> None:
     object.__setattr__(p, "track_id", np.asarray(p.track_id).astype(np.int64))
     object.__setattr__(p, "trajectory", np.asarray(p.trajectory, np.float32))
     object.__setattr__(p, "score", np.asarray(p.score, np.float32))
+    if p.track_index is not None:
+        object.__setattr__(p, "track_index", np.asarray(p.track_index).astype(np.int64))
+        if p.track_index.shape != p.track_id.shape:
+            raise PredictionsError(f"{source}: track_index shape {p.track_index.shape}, "
+                                   f"expected {p.track_id.shape}")
     num = len(p.track_id)
     if p.scenario_id.shape != (num,) or p.track_id.ndim != 1:
         raise PredictionsError(f"{source}: scenario_id {p.scenario_id.shape} and track_id "

@@ -134,4 +134,5 @@ def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16) -> Predictio
     return Predictions(np.concatenate([p.scenario_id for p in parts]),
                        np.concatenate([p.track_id for p in parts]),
                        np.concatenate([p.trajectory for p in parts]),
-                       np.concatenate([p.score for p in parts]))
+                       np.concatenate([p.score for p in parts]),
+                       track_index=np.concatenate([p.track_index for p in parts]))

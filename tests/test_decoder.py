@@ -177,6 +177,9 @@ def test_train_predict_describe_commands(tmp_path, capsys):
                  "--out", str(out), "--png", str(tmp_path / "png")]) == 0
     pred = Predictions.load(out)
     assert pred.trajectory.shape == (12, 6, 80, 2)
+    from mgtr_ref.io import read_scenarios
+    expected = [r.track_index for s in read_scenarios(SAMPLES) for r in s.tracks_to_predict]
+    assert pred.track_index.tolist() == expected
     assert len(list((tmp_path / "png").glob("*.png"))) == 3
     assert main(["evaluate", "--predictions", str(out), "--data", SAMPLES, "--json"]) == 0
     capsys.readouterr()

@@ -29,7 +29,7 @@ from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
 
-CACHE_VERSION = 1  # bump when the preprocessing changes, to invalidate old caches
+CACHE_VERSION = 2  # bump when the preprocessing changes, to invalidate old caches
 
 
 @dataclass
@@ -51,7 +51,8 @@ class AgentSample:
     lidar_positions: np.ndarray    # (L, 3) float32
     origin: np.ndarray             # (3,) float64 target frame origin (world)
     heading: np.ndarray            # () float64 target frame heading (world)
-    track_id: np.ndarray           # () int64
+    track_id: np.ndarray           # () int64 WOMD track id of the target
+    track_index: np.ndarray        # () int64 its index in Scenario.tracks
     scenario_id: str = ""
 
 
@@ -84,6 +85,7 @@ def scene_samples(scenario: Scenario, config: InputConfig) -> list[AgentSample]:
             agent_positions=agents.positions, agent_types=agents.object_types,
             agent_future=agents.future, agent_future_mask=agents.future_mask,
             track_id=np.array(int(scenario.tracks.ids[t]), np.int64),
+            track_index=np.array(t, np.int64),
             scenario_id=scenario.scenario_id, **_select(scenario, t, maps, voxels, config)))
     return samples
 
@@ -115,6 +117,7 @@ class Batch:
     origin: torch.Tensor
     heading: torch.Tensor
     track_id: torch.Tensor
+    track_index: torch.Tensor
     scenario_id: list[str]
 
     def to(self, device) -> "Batch":
@@ -145,7 +148,7 @@ def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Ba
     sizes = {"agent": None, "map": m, "lidar": ell}
     out = {}
     for f in fields(AgentSample):
-        if f.name in ("origin", "heading", "track_id"):
+        if f.name in ("origin", "heading", "track_id", "track_index"):
             out[f.name] = t(np.stack(get(f.name)))
         elif f.name != "scenario_id":
             group = f.name.split("_")[0]

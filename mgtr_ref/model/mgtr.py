@@ -140,4 +140,5 @@ class MGTR(nn.Module):
                                  cfg.nms_distance, cfg.num_modes)
         world = to_world(xy, batch.origin, batch.heading)                  # (B, M, T, 2)
         return Predictions(np.array(batch.scenario_id), batch.track_id.cpu().numpy(),
-                           world.float().cpu().numpy(), probs.float().cpu().numpy())
+                           world.float().cpu().numpy(), probs.float().cpu().numpy(),
+                           track_index=batch.track_index.cpu().numpy())
