@@ -20,12 +20,12 @@ Deviations from the paper: none (the paper does not describe file formats).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from mgtr_ref.utils import atomic_file, read_npz
 
 FIELDS = ("scenario_id", "track_id", "trajectory", "score")
 STEPS_10HZ, STEPS_2HZ = 80, 16
@@ -60,26 +60,16 @@ class Predictions:
     def save(self, path) -> Path:
         """Write the ``.npz`` file atomically (a failure leaves any existing file intact)."""
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", suffix=".part")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                extra = {} if self.track_index is None else {"track_index": self.track_index}
-                np.savez(fh, **{name: getattr(self, name) for name in FIELDS}, **extra)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        extra = {} if self.track_index is None else {"track_index": self.track_index}
+        with atomic_file(path) as fh:
+            np.savez(fh, **{name: getattr(self, name) for name in FIELDS}, **extra)
         return path
 
     @classmethod
     def load(cls, path) -> "Predictions":
         """Read and check a file written by ``save`` (or by any tool with the same layout)."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                arrays = {name: f[name] for name in f.files}
-        except (OSError, ValueError) as exc:
-            raise PredictionsError(f"{path}: cannot read as .npz: {exc}") from exc
+        arrays = read_npz(path, PredictionsError)
         missing = [name for name in FIELDS if name not in arrays]
         if missing:
             raise PredictionsError(f"{path}: missing array {missing[0]!r} (need {FIELDS})")

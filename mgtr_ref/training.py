@@ -12,8 +12,6 @@ Deviations from the paper: none in the loop (the schedule is Sec. IV-B's).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -28,7 +26,7 @@ from mgtr_ref.io import iter_scenarios
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
 from mgtr_ref.predictions import Predictions
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.utils import atomic_file, seed_everything
 
 
 def read_all(files: Iterable) -> list:
@@ -48,14 +46,8 @@ def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int) ->
     """Weights, config, goals and history, written atomically (weights-only loadable)."""
     state = {"state_dict": model.state_dict(), "config": model.config.to_dict(),
              "goals": model.decoder.goals.cpu(), "history": history, "epoch": epoch}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".part")
-    os.close(fd)
-    try:
-        torch.save(state, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_file(path) as fh:
+        torch.save(state, fh)
 
 
 def load_checkpoint(path, device: str = "cpu") -> MGTR:

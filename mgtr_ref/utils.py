@@ -4,7 +4,12 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
+import os
 import random
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -20,3 +25,28 @@ def seed_everything(seed: int = 0) -> np.random.Generator:
     np.random.seed(seed)
     torch.manual_seed(seed)  # also seeds every CUDA device
     return np.random.default_rng(seed)
+
+
+@contextmanager
+def atomic_file(path) -> Iterator:
+    """Open a temporary file next to ``path`` for binary writing; on success it replaces
+    ``path`` in one step, on any error it is removed and an existing ``path`` stays intact."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_npz(path, error: type[Exception]) -> dict[str, np.ndarray]:
+    """All arrays of an ``.npz`` file (no pickles); ``error`` names the file when unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {name: f[name] for name in f.files}
+    except (OSError, ValueError) as exc:
+        raise error(f"{path}: cannot read as .npz: {exc}") from exc

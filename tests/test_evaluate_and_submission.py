@@ -118,3 +118,18 @@ def test_cli_evaluate_and_submit(scenes, tmp_path, capsys):
     assert main(["submit", "--predictions", str(tmp_path / "p.npz"), "--account", "a@b.c",
                  "--method", "mgtr_ref", "--out", str(tmp_path / "s.binproto")]) == 0
     assert read_submission(tmp_path / "s.binproto")[0].account_name == "a@b.c"
+
+
+def test_a_failed_save_keeps_the_old_file(scenes, tmp_path, monkeypatch):
+    p = sample_predictions(scenes)
+    path = p.save(tmp_path / "p.npz")
+    before = path.read_bytes()
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez", broken)
+    with pytest.raises(OSError, match="disk full"):
+        p.save(path)
+    assert path.read_bytes() == before
+    assert [f.name for f in tmp_path.iterdir()] == ["p.npz"]               # no temporary left

@@ -14,8 +14,6 @@ Deviations from the paper: none beyond those of the modules it calls.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -28,6 +26,7 @@ from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
+from mgtr_ref.utils import atomic_file
 
 CACHE_VERSION = 2  # bump when the preprocessing changes, to invalidate old caches
 
@@ -184,8 +183,6 @@ class SampleCache:
         samples = scene_samples(scenario, self.config)
         arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
                   for fl in fields(AgentSample) if fl.name != "scenario_id"}
-        fd, tmp = tempfile.mkstemp(dir=self.directory, suffix=".part")
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_file(path) as fh:
             np.savez(fh, count=len(samples), **arrays)
-        os.replace(tmp, path)
         return samples

@@ -14,8 +14,6 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +22,7 @@ from google.protobuf.message import DecodeError
 
 from mgtr_ref.io.womd_schema import SubmissionProto
 from mgtr_ref.predictions import Predictions
+from mgtr_ref.utils import atomic_file
 
 MOTION_PREDICTION = 1   # MotionChallengeSubmission.SubmissionType
 MAX_TRAJECTORIES = 6    # per agent, as the challenge allows
@@ -79,14 +78,8 @@ def write_submission(path, predictions: Predictions, info: SubmissionInfo) -> Pa
     """Serialize the submission to ``path`` atomically; returns the path."""
     path = Path(path)
     data = build_submission(predictions, info).SerializeToString()
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", suffix=".part")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_file(path) as fh:
+        fh.write(data)
     return path
 
 

@@ -28,12 +28,12 @@ Deviations from the paper: none.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
 from mgtr_ref.metrics.config import CHALLENGE, MetricsConfig
+from mgtr_ref.utils import read_npz
 
 REQUIRED = ("prediction_trajectory", "prediction_score", "ground_truth_trajectory",
             "ground_truth_is_valid", "object_type", "prediction_ground_truth_indices",
@@ -154,10 +154,4 @@ def check_inputs(arrays: Mapping[str, np.ndarray], source: str = "inputs",
 
 def load_inputs(path, config: MetricsConfig = CHALLENGE) -> MetricsInputs:
     """Read and check an oracle-layout ``.npz`` file; errors name the file and the array."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as exc:
-        raise MetricsInputError(f"{path}: cannot read as .npz: {exc}") from exc
-    return check_inputs(arrays, str(path), config)
+    return check_inputs(read_npz(path, MetricsInputError), str(path), config)

@@ -24,6 +24,7 @@ from sklearn.cluster import KMeans
 
 from mgtr_ref.inputs.agent_polylines import target_frame
 from mgtr_ref.scenario import ObjectType, Scenario
+from mgtr_ref.utils import read_npz
 
 GOAL_TYPES = (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)
 
@@ -76,11 +77,10 @@ def save_goals(path, goals: np.ndarray) -> Path:
 
 def load_goals(path) -> np.ndarray:
     """Read goals written by ``save_goals``; errors name the file."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            goals = f["goals"]
-    except (OSError, KeyError, ValueError) as exc:
-        raise ValueError(f"{path}: not a goals file: {exc}") from exc
+    arrays = read_npz(path, ValueError)
+    if "goals" not in arrays:
+        raise ValueError(f"{path}: not a goals file (no 'goals' array)")
+    goals = arrays["goals"]
     if goals.ndim != 3 or goals.shape[0] != 3 or goals.shape[2] != 2:
         raise ValueError(f"{path}: goals shape {goals.shape}, expected (3, K, 2)")
     return goals.astype(np.float32)
