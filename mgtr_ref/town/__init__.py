@@ -1,4 +1,3 @@
-"""The sample town (issue in progress): SUMO road networks and their WOMD maps.
-
-Traffic, LiDAR and scenario cutting follow in later modules.
+"""The sample town (paper Sec. IV-A stand-in; work in progress): SUMO road networks, their WOMD
+maps, SUMO traffic, and WOMD scenarios cut from it. LiDAR and the simulate command follow.
 """

@@ -1,0 +1,248 @@
+"""Traffic in a sample town: cars, trucks, buses, cyclists and pedestrians, simulated by SUMO.
+
+``simulate_traffic(net_path, net, demand)`` runs SUMO in process (``libsumo``) at 0.1 s steps.
+The demand is made in process too, seeded: every agent gets a random origin and destination
+among the roads (or sidewalks) its class may use, and SUMO's router finds its route. Parked
+cars wait at the kerb for the whole run. A *construction zone* closes one lane of a multi-lane
+road to all traffic, so that vehicles merge away from it; the map will still show the lane.
+
+The result is a ``TrafficLog``: every agent's state at every step in the world frame (box
+centre, size, heading counter-clockwise from +x, velocity), and every traffic light's state
+string per step. SUMO reports a vehicle's *front* bumper and a compass angle; we convert.
+
+Deviations from the paper: none (simulated data; see ``book/deviations.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mgtr_ref.scenario import ObjectType
+from mgtr_ref.town.network import sumo_binary
+
+STEP = 0.1  # s, WOMD's 10 Hz
+# SUMO vClass, WOMD type, (length, width, height) m
+AGENT_KINDS = {
+    "car": ("passenger", ObjectType.VEHICLE, (4.6, 1.9, 1.5)),
+    "truck": ("truck", ObjectType.VEHICLE, (9.0, 2.5, 3.4)),
+    "bus": ("bus", ObjectType.VEHICLE, (12.0, 2.55, 3.1)),
+    "bike": ("bicycle", ObjectType.CYCLIST, (1.8, 0.65, 1.7)),
+    "walker": ("pedestrian", ObjectType.PEDESTRIAN, (0.5, 0.6, 1.75)),
+}
+
+
+@dataclass(frozen=True)
+class DemandSpec:
+    """How much traffic of each kind, per minute of simulated time, and for how long."""
+
+    duration: float = 120.0          # s recorded after the warm-up
+    warmup: float = 60.0             # s simulated before recording, so the town fills up
+    cars_per_minute: float = 30.0
+    trucks_per_minute: float = 2.0
+    buses_per_minute: float = 1.0
+    bikes_per_minute: float = 6.0
+    walkers_per_minute: float = 20.0
+    parked_cars: int = 10
+    construction_zones: int = 1
+    seed: int = 0
+
+
+@dataclass
+class TrafficLog:
+    """Every agent's track. ``A`` agents, ``S`` recorded steps."""
+
+    times: np.ndarray            # (S,) s since the recording started
+    agent_ids: list[str]         # (A,) SUMO ids
+    kinds: list[str]             # (A,) keys of AGENT_KINDS ("parked" cars are "car")
+    object_types: np.ndarray     # (A,) ObjectType
+    states: np.ndarray           # (A, S, 9) x, y, z, length, width, height, heading, vx, vy
+    valid: np.ndarray            # (A, S) bool
+    signals: dict[str, list[str]] = field(default_factory=dict)  # tls -> (S,) state strings
+    closed_lanes: list[str] = field(default_factory=list)        # SUMO lane ids under works
+    parked: list[str] = field(default_factory=list)              # ids of parked cars
+
+
+def _edges_for(net, vclass: str) -> list[str]:
+    """Normal roads with a lane that ``vclass`` may use (sorted ids, for determinism)."""
+    return sorted(e.getID() for e in net.getEdges() if e.getFunction() == ""
+                  and any(lane.allows(vclass) for lane in e.getLanes()))
+
+
+def _add_types(ls) -> None:
+    for kind, (vclass, _, (length, width, height)) in AGENT_KINDS.items():
+        base = {"walker": "DEFAULT_PEDTYPE", "bike": "DEFAULT_BIKETYPE"}.get(kind,
+                                                                          "DEFAULT_VEHTYPE")
+        ls.vehicletype.copy(base, kind)
+        ls.vehicletype.setVehicleClass(kind, vclass)
+        ls.vehicletype.setLength(kind, length)
+        ls.vehicletype.setWidth(kind, width)
+        ls.vehicletype.setHeight(kind, height)
+        if kind == "bus":
+            ls.vehicletype.setMaxSpeed(kind, 20.0)
+
+
+def _route(ls, edges: list[str], kind: str, rng) -> list[str]:
+    """A random origin-destination route for ``kind`` (empty if none was found)."""
+    for _ in range(8):  # a few tries: some pairs are not connected
+        a, b = rng.choice(len(edges), 2, replace=False)
+        if kind == "walker":
+            stages = ls.simulation.findIntermodalRoute(edges[a], edges[b], vType=kind)
+            route = [e for s in stages for e in s.edges]
+        else:
+            route = list(ls.simulation.findRoute(edges[a], edges[b], vType=kind).edges)
+        if len(route) >= 2:
+            return route
+    return []
+
+
+def _schedule(ls, net, demand: DemandSpec, rng) -> None:
+    """Add every moving agent with its depart time (Poisson arrivals per kind)."""
+    total = demand.warmup + demand.duration
+    rates = {"car": demand.cars_per_minute, "truck": demand.trucks_per_minute,
+             "bus": demand.buses_per_minute, "bike": demand.bikes_per_minute,
+             "walker": demand.walkers_per_minute}
+    for kind, rate in rates.items():
+        edges = _edges_for(net, AGENT_KINDS[kind][0])
+        if len(edges) < 2:
+            continue
+        departs = np.sort(rng.uniform(0, total, rng.poisson(rate * total / 60)))
+        for i, depart in enumerate(departs):  # one agent each
+            route = _route(ls, edges, kind, rng)
+            if not route:
+                continue
+            agent = f"{kind}{i}"
+            if kind == "walker":
+                ls.person.add(agent, route[0], 0.0, depart=float(depart), typeID=kind)
+                ls.person.appendWalkingStage(agent, route, -1)
+            else:
+                ls.route.add(f"r_{agent}", route)
+                ls.vehicle.add(agent, f"r_{agent}", typeID=kind, depart=str(depart),
+                               departLane="best", departSpeed="max")
+
+
+def _parked_cars(ls, net, count: int, rng) -> list[str]:
+    """Cars parked at the kerb of random roads for the whole run."""
+    edges = [net.getEdge(e) for e in _edges_for(net, "passenger")]
+    parked = []
+    for i in range(count):
+        edge = edges[int(rng.integers(len(edges)))]
+        if edge.getLength() < 30:
+            continue
+        lane = next(lane for lane in edge.getLanes() if lane.allows("passenger"))
+        pos = float(rng.uniform(10, edge.getLength() - 10))
+        agent = f"parked{i}"
+        ls.route.add(f"r_{agent}", [edge.getID()])
+        ls.vehicle.add(agent, f"r_{agent}", typeID="car", depart="0", departLane=str(
+            lane.getIndex()), departPos=str(pos))
+        ls.vehicle.setStop(agent, edge.getID(), pos=pos + 0.1, laneIndex=lane.getIndex(),
+                           duration=1e6, flags=1)   # flags 1: parking, off the lane
+        parked.append(agent)
+    return parked
+
+
+def _close_lanes(ls, net, count: int, rng) -> list[str]:
+    """Construction zones: one car lane of a multi-lane road, closed to all traffic."""
+    candidates = [e for e in (net.getEdge(i) for i in _edges_for(net, "passenger"))
+                  if sum(lane.allows("passenger") for lane in e.getLanes()) >= 2
+                  and e.getLength() >= 60]
+    closed = []
+    for k in rng.permutation(len(candidates))[:count]:
+        car_lanes = [lane for lane in candidates[k].getLanes() if lane.allows("passenger")]
+        lane = car_lanes[int(rng.integers(len(car_lanes)))]
+        ls.lane.setAllowed(lane.getID(), ["authority"])     # no ordinary traffic any more
+        closed.append(lane.getID())
+    return closed
+
+
+def _box_state(position, angle_deg: float, speed: float, size) -> list[float]:
+    """SUMO front-bumper position and compass angle -> our 9 state values (box centre)."""
+    heading = np.deg2rad(90.0 - angle_deg)
+    heading = (heading + np.pi) % (2 * np.pi) - np.pi
+    c, s = np.cos(heading), np.sin(heading)
+    length, width, height = size
+    x, y, z = position
+    return [x - c * length / 2, y - s * length / 2, z + height / 2, length, width, height,
+            heading, speed * c, speed * s]
+
+
+def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
+    """Append the state of every vehicle and person at this step."""
+    for domain in (ls.vehicle, ls.person):
+        for agent in domain.getIDList():
+            if agent not in sizes:
+                kind = domain.getTypeID(agent)
+                sizes[agent] = (kind, (domain.getLength(agent), domain.getWidth(agent),
+                                       domain.getHeight(agent)))
+            state = _box_state(domain.getPosition3D(agent), domain.getAngle(agent),
+                               domain.getSpeed(agent), sizes[agent][1])
+            log.setdefault(agent, []).append((step, state))
+
+
+def smooth_headings(states: np.ndarray, window: int = 5) -> np.ndarray:
+    """Re-derive box centres of one track with a moving-average heading (its steps in order).
+
+    SUMO's heading can jump by tenths of a radian from one step to the next where a vehicle
+    moves from a lane onto a junction lane; moving the box centre from the front bumper along
+    such a heading would make long vehicles jump sideways. states: (S, 9) valid steps only."""
+    if len(states) < 3:
+        return states
+    front = states[:, :2] + states[:, 3:4] / 2 * np.stack([np.cos(states[:, 6]),
+                                                           np.sin(states[:, 6])], 1)
+    raw = np.unwrap(states[:, 6])
+    pad = np.pad(raw, window // 2, mode="edge")
+    heading = np.convolve(pad, np.ones(window) / window, mode="valid")   # (S,)
+    speed = np.hypot(states[:, 7], states[:, 8])
+    out = states.copy()
+    direction = np.stack([np.cos(heading), np.sin(heading)], 1)
+    out[:, :2] = front - states[:, 3:4] / 2 * direction
+    out[:, 6] = (heading + np.pi) % (2 * np.pi) - np.pi
+    out[:, 7:9] = speed[:, None] * direction
+    return out
+
+
+def _to_log(records: dict, sizes: dict, steps: int, signals, closed, parked) -> TrafficLog:
+    ids = sorted(records)
+    states = np.zeros((len(ids), steps, 9))
+    valid = np.zeros((len(ids), steps), bool)
+    for a, agent in enumerate(ids):  # one track each
+        index = np.array([s for s, _ in records[agent]])
+        track = np.array([v for _, v in records[agent]])
+        if sizes[agent][0] != "walker":
+            track = smooth_headings(track)
+        states[a, index] = track
+        valid[a, index] = True
+    kinds = [sizes[a][0] for a in ids]
+    types = np.array([AGENT_KINDS[k][1] if k in AGENT_KINDS else ObjectType.OTHER for k in kinds])
+    return TrafficLog(times=np.arange(steps) * STEP, agent_ids=ids, kinds=kinds,
+                      object_types=types.astype(np.int32), states=states, valid=valid,
+                      signals=signals, closed_lanes=closed, parked=parked)
+
+
+def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
+    """Run SUMO on the network with ``demand``; record after the warm-up (module docstring)."""
+    import libsumo as ls
+
+    rng = np.random.default_rng(demand.seed)
+    ls.start([sumo_binary("sumo"), "-n", str(net_path), "--step-length", str(STEP),
+              "--seed", str(demand.seed), "--no-step-log", "true", "--no-warnings", "true",
+              "--time-to-teleport", "-1", "--collision.action", "warn",
+              "--ignore-route-errors", "true", "--lanechange.duration", "3"])
+    try:
+        _add_types(ls)
+        closed = _close_lanes(ls, net, demand.construction_zones, rng)
+        parked = _parked_cars(ls, net, demand.parked_cars, rng)
+        _schedule(ls, net, demand, rng)
+        warm, steps = round(demand.warmup / STEP), round(demand.duration / STEP)
+        records, sizes = {}, {}
+        lights = sorted(ls.trafficlight.getIDList())
+        signals: dict[str, list[str]] = {t: [] for t in lights}
+        for step in range(warm + steps):  # 10 Hz
+            ls.simulationStep()
+            if step >= warm:
+                _record_step(ls, records, step - warm, sizes)
+                for t in lights:
+                    signals[t].append(ls.trafficlight.getRedYellowGreenState(t))
+    finally:
+        ls.close()
+    return _to_log(records, sizes, steps, signals, closed, parked)

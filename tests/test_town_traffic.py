@@ -1,0 +1,76 @@
+"""Sample-town traffic (SUMO in process) and its cutting into WOMD scenarios."""
+import numpy as np
+import pytest
+
+from mgtr_ref.io import read_scenarios, write_scenarios
+from mgtr_ref.scenario import ObjectType, scenarios_equal
+from mgtr_ref.town.network import TownSpec, build_network, load_network
+from mgtr_ref.town.scenes import scenes_from_log
+from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
+from mgtr_ref.town.womd_map import network_map
+
+DEMAND = DemandSpec(duration=40.0, warmup=30.0, cars_per_minute=40, bikes_per_minute=10,
+                    walkers_per_minute=30, buses_per_minute=3, trucks_per_minute=3, seed=2)
+
+
+@pytest.fixture(scope="module")
+def town(tmp_path_factory):
+    spec = TownSpec("test", layout="grid", size=4, lanes=2, bike_lanes=True, speed=13.9, seed=4)
+    path = build_network(spec, tmp_path_factory.mktemp("town"))
+    net = load_network(path)
+    return path, net, simulate_traffic(path, net, DEMAND)
+
+
+def test_traffic_is_deterministic(town):
+    path, net, log = town
+    again = simulate_traffic(path, net, DEMAND)
+    assert again.agent_ids == log.agent_ids
+    np.testing.assert_array_equal(again.states, log.states)
+
+
+def test_every_kind_of_agent_moves(town):
+    _, _, log = town
+    assert {"car", "truck", "bus", "bike", "walker"} <= set(log.kinds)
+    assert len(log.parked) > 0 and len(log.closed_lanes) == 1
+
+
+def test_vehicle_motion_is_physical(town):
+    _, _, log = town
+    vehicle = np.array([k in ("car", "truck", "bus", "bike") for k in log.kinds])
+    s, v = log.states[vehicle], log.valid[vehicle]
+    both = v[:, 1:] & v[:, :-1]
+    step = np.linalg.norm(np.diff(s[..., :2], axis=1), axis=-1)[both]
+    speed = np.hypot(s[..., 7], s[..., 8])
+    assert speed[v].max() < 13.9 * 1.35                                  # near the limit
+    assert step.max() < 13.9 * 1.35 * 0.1 + 0.3                          # no teleports
+    moving = both & (speed[:, 1:] > 3.0)
+    d = np.diff(s[..., :2], axis=1)[moving]
+    motion = np.arctan2(d[:, 1], d[:, 0])
+    heading = s[:, 1:, 6][moving]
+    off = np.abs((motion - heading + np.pi) % (2 * np.pi) - np.pi)
+    assert np.percentile(off, 99) < 0.3                                  # heading follows motion
+
+
+def test_scenes_look_like_womd(town, tmp_path):
+    path, net, log = town
+    features, table, _ = network_map(net, np.random.default_rng(0))
+    scenes = scenes_from_log(log, features, table, "test", np.random.default_rng(0), 3)
+    assert scenes
+    target_types = set()
+    for scene in scenes:
+        assert scene.num_steps == 91 and scene.current_time_index == 10
+        assert scene.tracks.valid[scene.sdc_track_index].all()
+        assert 1 <= len(scene.tracks_to_predict) <= 8
+        for r in scene.tracks_to_predict:
+            assert scene.tracks.valid[r.track_index, [10, 90]].all()
+            assert r.track_index != scene.sdc_track_index
+        target_types |= {int(scene.tracks.object_types[r.track_index])
+                         for r in scene.tracks_to_predict}
+        sdc = scene.tracks.states[scene.sdc_track_index, :, :2]
+        far = np.linalg.norm(scene.tracks.states[..., :2] - sdc[None], axis=-1) > 80.0 + 1e-6
+        assert not (scene.tracks.valid & far).any()                      # 80 m neighbourhood
+        assert scene.signals.num_steps == 91 and len(scene.signals.step) > 0
+    assert {ObjectType.VEHICLE, ObjectType.PEDESTRIAN} <= target_types
+    write_scenarios(tmp_path / "s.tfrecord", scenes)
+    assert all(scenarios_equal(a, b) for a, b in zip(read_scenarios(tmp_path / "s.tfrecord"),
+                                                     scenes, strict=True))
