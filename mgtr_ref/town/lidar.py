@@ -1,0 +1,155 @@
+"""A spinning roof LiDAR on the self-driving car, ray cast against the town's 3-D world.
+
+Like Waymo's top LiDAR, but smaller by default: ``beams`` lasers spread evenly in elevation
+from -18° to +2°, ``azimuth_steps`` firings per turn, 75 m range, mounted 0.3 m above the roof.
+Each ray returns its **first hit** (physical occlusion) among
+
+* every agent as a 3-D box (cars, trucks, buses, pedestrians; a cyclist is a bicycle box with
+  a rider box on top), except the self-driving car itself;
+* the static boxes of the world (buildings, trees, hedges, poles, signs, traffic lights,
+  cones and barriers);
+* the ground: road level (road, lane markers) or 0.15 m higher (sidewalks, kerbs, walkable
+  areas); a ray that reaches road level inside a raised area has hit a kerb's face.
+
+Range noise is Gaussian (2 cm); intensity depends on the class (lane markers and signs are
+bright). Points are returned in the sensor frame, with the pose, as a ``LidarSweep``.
+
+Deviations from the paper: simulated sweeps with true labels (``book/deviations.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mgtr_ref.scenario import LidarClass, LidarSweep, ObjectType
+from mgtr_ref.town.world import KERB_HEIGHT, RAISED, Boxes, World
+
+# Mean return intensity per class (0-1), for realism in pictures and features.
+_INTENSITY = np.full(23, 0.2)
+_INTENSITY[[LidarClass.LANE_MARKER, LidarClass.SIGN]] = 0.85
+_INTENSITY[[LidarClass.ROAD, LidarClass.CURB]] = [0.12, 0.3]
+_INTENSITY[[LidarClass.CAR, LidarClass.TRUCK, LidarClass.BUS]] = 0.45
+_INTENSITY[[LidarClass.VEGETATION, LidarClass.CONSTRUCTION_CONE]] = [0.3, 0.7]
+
+
+@dataclass(frozen=True)
+class LidarSpec:
+    """The simulated roof LiDAR."""
+
+    beams: int = 32                 # lasers (Waymo's top LiDAR: 64)
+    min_elevation: float = -18.0    # degrees
+    max_elevation: float = 2.0      # degrees
+    azimuth_steps: int = 1024       # firings per revolution
+    max_range: float = 75.0         # m
+    mount_height: float = 0.3       # m above the roof
+    range_noise: float = 0.02       # m, standard deviation
+
+
+def agent_boxes(states: np.ndarray, types: np.ndarray, skip: int) -> Boxes:
+    """(A, 9) states at one step (valid agents only) -> boxes with Waymo classes."""
+    rows = []
+    for a, (s, t) in enumerate(zip(states, types, strict=True)):
+        if a == skip:
+            continue
+        x, y, z, length, width, height, heading = s[:7]
+        bottom = z - height / 2
+        if t == ObjectType.CYCLIST:
+            rows.append(([x, y, bottom, length, width, 1.0, heading], LidarClass.BICYCLE))
+            rows.append(([x, y, bottom + 0.9, 0.6, width, height - 0.9, heading],
+                         LidarClass.BICYCLIST))
+            continue
+        label = {ObjectType.PEDESTRIAN: LidarClass.PEDESTRIAN}.get(int(t), LidarClass.CAR)
+        if t == ObjectType.VEHICLE and length > 10.5:
+            label = LidarClass.BUS
+        elif t == ObjectType.VEHICLE and length > 6.0:
+            label = LidarClass.TRUCK
+        rows.append(([x, y, bottom, length, width, height, heading], label))
+    if not rows:
+        return Boxes(np.zeros((0, 7)), np.zeros(0, np.uint8))
+    return Boxes(np.array([r[0] for r in rows], np.float64), np.array([r[1] for r in rows],
+                                                                       np.uint8))
+
+
+def ray_directions(spec: LidarSpec) -> np.ndarray:
+    """(R, 3) unit directions in the sensor frame (x forward, z up)."""
+    elevation = np.deg2rad(np.linspace(spec.min_elevation, spec.max_elevation, spec.beams))
+    azimuth = np.linspace(-np.pi, np.pi, spec.azimuth_steps, endpoint=False)
+    el, az = np.meshgrid(elevation, azimuth, indexing="ij")
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
+    return dirs.reshape(-1, 3)
+
+
+def hit_boxes(origin: np.ndarray, dirs: np.ndarray, boxes: Boxes, chunk: int = 4096):
+    """Nearest box hit of each ray (slab test in each box's frame): (R,) distance, (R,) class."""
+    best = np.full(len(dirs), np.inf)
+    label = np.zeros(len(dirs), np.uint8)
+    if not len(boxes.labels):
+        return best, label
+    p = boxes.params
+    c, s = np.cos(p[:, 6]), np.sin(p[:, 6])
+    rel = origin[None, :2] - p[:, :2]                                     # (M, 2)
+    o = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1],
+                  origin[2] - (p[:, 2] + p[:, 5] / 2)], 1)                # (M, 3) local origin
+    half = p[:, 3:6] / 2                                                  # (M, 3)
+    for lo in range(0, len(dirs), chunk):  # chunks of rays bound the (R, M) arrays
+        d = dirs[lo: lo + chunk]
+        dl = np.stack([c * d[:, None, 0] + s * d[:, None, 1], -s * d[:, None, 0]
+                       + c * d[:, None, 1], np.broadcast_to(d[:, None, 2], (len(d), len(p)))],
+                      -1)                                                 # (r, M, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-half - o) / dl, (half - o) / dl
+        near = np.nanmax(np.minimum(t1, t2), -1)
+        far = np.nanmin(np.maximum(t1, t2), -1)
+        hit = (far >= near) & (near > 0)
+        dist = np.where(hit, near, np.inf)                                # (r, M)
+        k = dist.argmin(1)
+        best[lo: lo + chunk] = dist[np.arange(len(d)), k]
+        label[lo: lo + chunk] = boxes.labels[k]
+    return best, label
+
+
+def hit_ground(origin: np.ndarray, dirs: np.ndarray, world: World):
+    """First ground hit of each ray: (R,) distance (inf if it never comes down), (R,) class."""
+    down = dirs[:, 2] < -1e-6
+    with np.errstate(divide="ignore"):
+        t_raised = np.where(down, (KERB_HEIGHT - origin[2]) / dirs[:, 2], np.inf)
+        t_road = np.where(down, -origin[2] / dirs[:, 2], np.inf)
+    raised_xy = origin[:2] + t_raised[:, None].clip(max=1e4) * dirs[:, :2]
+    road_xy = origin[:2] + t_road[:, None].clip(max=1e4) * dirs[:, :2]
+    raised_class = world.ground_class(raised_xy)
+    road_class = world.ground_class(road_xy)
+    on_raised = np.isin(raised_class, RAISED)
+    kerb_face = ~on_raised & np.isin(road_class, RAISED)
+    dist = np.where(on_raised, t_raised, t_road)
+    label = np.where(on_raised, raised_class, np.where(kerb_face, LidarClass.CURB, road_class))
+    return np.where(down, dist, np.inf), label.astype(np.uint8)
+
+
+def sense(world: World, agents: Boxes, pose_xy: np.ndarray, heading: float, roof: float,
+          spec: LidarSpec, rng, time_index: int = 10) -> LidarSweep:
+    """One sweep from a sensor at ``pose_xy``, facing ``heading``, ``roof`` m above ground."""
+    height = roof + spec.mount_height
+    origin = np.array([pose_xy[0], pose_xy[1], height])
+    c, s = np.cos(heading), np.sin(heading)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])         # sensor -> world
+    dirs = ray_directions(spec) @ rot.T                                  # (R, 3) world frame
+    boxes = Boxes.concat([world.boxes, agents])
+    reach = spec.max_range + np.hypot(boxes.params[:, 3], boxes.params[:, 4])
+    near = np.hypot(*(boxes.params[:, :2] - origin[:2]).T) <= reach
+    box_t, box_label = hit_boxes(origin, dirs, Boxes(boxes.params[near], boxes.labels[near]),
+                                 chunk=2048)
+    ground_t, ground_label = hit_ground(origin, dirs, world)
+    use_box = box_t < ground_t
+    dist = np.where(use_box, box_t, ground_t)
+    label = np.where(use_box, box_label, ground_label)
+    keep = dist <= spec.max_range
+    dist = dist[keep] + rng.normal(0, spec.range_noise, int(keep.sum()))
+    sensor_dirs = ray_directions(spec)[keep]
+    xyz = sensor_dirs * dist[:, None]                                    # sensor frame
+    intensity = np.clip(_INTENSITY[label[keep]] + rng.normal(0, 0.05, len(dist)), 0, 1)
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rot, origin
+    return LidarSweep(points=np.c_[xyz, intensity].astype(np.float32),
+                      labels=label[keep].astype(np.uint8), sensor_to_world=pose,
+                      time_index=time_index)

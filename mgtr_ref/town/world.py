@@ -1,0 +1,226 @@
+"""The 3-D world a simulated LiDAR sees: ground classes, kerbs, and static objects.
+
+The HD map (``womd_map``) holds lanes and lines; the world holds *everything* that reflects a
+laser, most of which the map does not have (paper Sec. I: "bushes, walls, construction
+zones"):
+
+* a **ground raster** (0.2 m cells) of Waymo classes: road, lane markers, kerbs, sidewalks,
+  walkable junction areas, other ground (verges), with the height of each cell (sidewalks and
+  kerbs are raised by 0.15 m);
+* **static boxes**: buildings in the blocks between roads, trees (trunk and crown), hedges
+  along some sidewalks, poles with signs at junction corners, traffic lights at signalised
+  stop lines, and traffic cones along every lane closed by a construction zone.
+
+Agents are added per scene (``lidar``). Everything is seeded.
+
+Deviations from the paper: none (simulated data; see ``book/deviations.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mgtr_ref.scenario import LidarClass
+from mgtr_ref.town.womd_map import offset_polyline
+
+CELL = 0.2          # m, ground raster resolution
+KERB_HEIGHT = 0.15  # m, sidewalks above the road
+RAISED = (LidarClass.SIDEWALK, LidarClass.CURB, LidarClass.WALKABLE)
+
+
+@dataclass
+class Boxes:
+    """Oriented 3-D boxes: (M, 7) x, y, z_bottom, length, width, height, heading; (M,) class."""
+
+    params: np.ndarray
+    labels: np.ndarray
+
+    @staticmethod
+    def concat(parts: list["Boxes"]) -> "Boxes":
+        parts = [p for p in parts if len(p.labels)]
+        if not parts:
+            return Boxes(np.zeros((0, 7)), np.zeros(0, np.uint8))
+        return Boxes(np.concatenate([p.params for p in parts]),
+                     np.concatenate([p.labels for p in parts]))
+
+
+@dataclass
+class World:
+    """A town's static world."""
+
+    origin: np.ndarray      # (2,) world xy of raster cell (0, 0)'s corner
+    ground: np.ndarray      # (H, W) uint8 LidarClass per cell
+    boxes: Boxes
+
+    def ground_class(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) world points -> (N,) LidarClass of the ground there (OTHER_GROUND outside)."""
+        ij = np.floor((xy - self.origin) / CELL).astype(np.int64)
+        h, w = self.ground.shape
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+        out = np.full(len(xy), LidarClass.OTHER_GROUND, np.uint8)
+        out[inside] = self.ground[ij[inside, 1], ij[inside, 0]]
+        return out
+
+
+def _paint(ground, origin, polyline: np.ndarray, half_width: float, label: int) -> None:
+    """Set every cell within ``half_width`` of the polyline to ``label``, segment by segment."""
+    pts = np.asarray(polyline, np.float64)[:, :2]
+    for a, b in zip(pts[:-1], pts[1:], strict=True):  # SUMO shapes have few, long segments
+        lo = np.floor((np.minimum(a, b) - half_width - origin) / CELL).astype(int)
+        hi = np.ceil((np.maximum(a, b) + half_width - origin) / CELL).astype(int)
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, [ground.shape[1], ground.shape[0]])
+        if (hi <= lo).any():
+            continue
+        xs = origin[0] + (np.arange(lo[0], hi[0]) + 0.5) * CELL
+        ys = origin[1] + (np.arange(lo[1], hi[1]) + 0.5) * CELL
+        cx, cy = np.meshgrid(xs, ys)                                      # (h, w) cell centres
+        ab = b - a
+        t = np.clip(((cx - a[0]) * ab[0] + (cy - a[1]) * ab[1]) / max(ab @ ab, 1e-9), 0, 1)
+        dist = np.hypot(cx - a[0] - t * ab[0], cy - a[1] - t * ab[1])
+        ground[lo[1]:hi[1], lo[0]:hi[0]][dist <= half_width] = label
+
+
+def _fill_polygon(ground, origin, polygon: np.ndarray, label: int) -> None:
+    """Set the cells whose centres lie inside ``polygon`` (N, 2) to ``label``."""
+    from matplotlib.path import Path as PolyPath
+
+    lo = np.maximum(np.floor((polygon.min(0) - origin) / CELL).astype(int), 0)
+    hi = np.minimum(np.ceil((polygon.max(0) - origin) / CELL).astype(int),
+                    [ground.shape[1], ground.shape[0]])
+    if (hi <= lo).any():
+        return
+    xs = origin[0] + (np.arange(lo[0], hi[0]) + 0.5) * CELL
+    ys = origin[1] + (np.arange(lo[1], hi[1]) + 0.5) * CELL
+    cx, cy = np.meshgrid(xs, ys)
+    inside = PolyPath(polygon).contains_points(np.stack([cx.ravel(), cy.ravel()], 1))
+    ground[lo[1]:hi[1], lo[0]:hi[0]][inside.reshape(cx.shape)] = label
+
+
+def ground_raster(net, features, margin: float = 40.0):
+    """(origin, ground) of the town: sidewalks, walkable areas, roads, markings and kerbs."""
+    from mgtr_ref.scenario import RoadEdge, RoadLine
+    from mgtr_ref.town.womd_map import drivable
+
+    (x0, y0), (x1, y1) = net.getBBoxXY()
+    origin = np.array([x0 - margin, y0 - margin])
+    shape = (int((y1 - y0 + 2 * margin) / CELL) + 1, int((x1 - x0 + 2 * margin) / CELL) + 1)
+    ground = np.full(shape, LidarClass.OTHER_GROUND, np.uint8)
+    edges = net.getEdges(withInternal=True)
+    for edge in edges:  # walkers' areas first, roads over them
+        for lane in edge.getLanes():
+            shape_xy = np.asarray(lane.getShape())[:, :2]
+            if edge.getFunction() == "walkingarea":
+                _fill_polygon(ground, origin, shape_xy, LidarClass.WALKABLE)
+            elif lane.allows("pedestrian") and not drivable(lane):
+                _paint(ground, origin, shape_xy, lane.getWidth() / 2, LidarClass.SIDEWALK)
+    for node in net.getNodes():  # junction surfaces
+        if len(node.getShape()) >= 3:
+            _fill_polygon(ground, origin, np.asarray(node.getShape())[:, :2], LidarClass.ROAD)
+    for edge in edges:
+        for lane in edge.getLanes():
+            if drivable(lane) or edge.getFunction() == "crossing":
+                _paint(ground, origin, np.asarray(lane.getShape())[:, :2], lane.getWidth() / 2,
+                       LidarClass.ROAD)
+    for f in features:  # paint and kerbs on top
+        if isinstance(f, RoadLine):
+            _paint(ground, origin, f.polyline[::8], 0.12, LidarClass.LANE_MARKER)
+        elif isinstance(f, RoadEdge):
+            _paint(ground, origin, f.polyline[::8], 0.15, LidarClass.CURB)
+    return origin, ground
+
+
+def _box(x, y, z, length, width, height, heading, label) -> list:
+    return [x, y, z, length, width, height, heading, label]
+
+
+def _buildings(origin, ground, rng) -> list:
+    """Buildings in the blocks: boxes at least 4 m from any road, sidewalk or path."""
+    from scipy.ndimage import distance_transform_edt
+
+    free = distance_transform_edt(ground == LidarClass.OTHER_GROUND) * CELL   # m to non-verge
+    rows, cols = np.nonzero(free > 9.0)
+    out, taken = [], np.zeros(0, int)
+    for k in rng.permutation(len(rows))[:4000]:  # candidate sites, greedy without overlap
+        r, c = rows[k], cols[k]
+        room = free[r, c] - 4.0
+        if taken.size and (np.abs(taken - [r, c]).max(1) * CELL < 2 * room).any():
+            continue
+        size = rng.uniform(8, 2 * room, 2).clip(max=40)
+        out.append(_box(origin[0] + (c + 0.5) * CELL, origin[1] + (r + 0.5) * CELL, 0.0,
+                        size[0], size[1], rng.uniform(5, 25), 0.0, LidarClass.BUILDING))
+        taken = np.vstack([taken.reshape(-1, 2), [r, c]])
+    return out
+
+
+def _roadside(net, world_ground, origin, rng, closed_lanes) -> list:
+    """Trees and hedges beside sidewalks; cones and barriers along closed lanes."""
+    from mgtr_ref.town.womd_map import drivable
+
+    out = []
+    for edge in net.getEdges():
+        for lane in edge.getLanes():
+            if lane.allows("pedestrian") and not drivable(lane):
+                line = np.c_[np.asarray(lane.getShape())[:, :2], np.zeros(len(lane.getShape()))]
+                side = offset_polyline(line, -(lane.getWidth() / 2 + 1.2))
+                hedge = rng.random() < 0.25
+                for a, b in zip(side[:-1], side[1:], strict=True):
+                    heading = float(np.arctan2(*(b - a)[1::-1]))
+                    length = float(np.linalg.norm(b - a))
+                    if hedge and length > 8:
+                        mid = (a + b) / 2
+                        out.append(_box(mid[0], mid[1], 0.0, length - 6, 0.8, 1.2, heading,
+                                        LidarClass.VEGETATION))
+                        continue
+                    for t in np.arange(6.0, length - 3.0, rng.uniform(9, 15)):  # trees
+                        p = a + (b - a) * t / length
+                        out.append(_box(p[0], p[1], 0.0, 0.4, 0.4, 2.6, 0.0,
+                                        LidarClass.TREE_TRUNK))
+                        out.append(_box(p[0], p[1], 2.6, 3.5, 3.5, 3.0, 0.0,
+                                        LidarClass.VEGETATION))
+            if lane.getID() in closed_lanes:
+                out += _works(lane)
+    return out
+
+
+def _works(lane) -> list:
+    """Cones every 3 m along the middle 60 % of a closed lane, barriers at both ends."""
+    shape = np.asarray(lane.getShape())[:, :2]
+    seg = np.linalg.norm(np.diff(shape, axis=0), axis=1)
+    arc = np.r_[0, np.cumsum(seg)]
+    out = []
+    for s in np.arange(arc[-1] * 0.2, arc[-1] * 0.8, 3.0):
+        x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
+        out.append(_box(x, y, 0.0, 0.4, 0.4, 0.7, 0.0, LidarClass.CONSTRUCTION_CONE))
+    d = shape[-1] - shape[0]
+    heading = float(np.arctan2(d[1], d[0]))
+    for s in (arc[-1] * 0.2 - 1.0, arc[-1] * 0.8 + 1.0):
+        x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
+        out.append(_box(x, y, 0.0, 0.4, lane.getWidth() * 0.9, 1.0, heading,
+                        LidarClass.CONSTRUCTION_CONE))
+    return out
+
+
+def _street_furniture(features, signals) -> list:
+    """A pole with a sign at every stop sign; a pole with a traffic light at each stop line."""
+    from mgtr_ref.scenario import StopSign
+
+    out = []
+    points = [f.position[:2] for f in features if isinstance(f, StopSign)]
+    lights = {tuple(np.round(stop[:2], 1)) for links in signals.links.values()
+              for _, stop in links.values()}
+    for p, label, top in ([(p, LidarClass.SIGN, 2.2) for p in points]
+                          + [(np.array(p), LidarClass.TRAFFIC_LIGHT, 3.2) for p in lights]):
+        out.append(_box(p[0] + 0.5, p[1] + 0.5, 0.0, 0.12, 0.12, top, 0.0, LidarClass.POLE))
+        out.append(_box(p[0] + 0.5, p[1] + 0.5, top, 0.5, 0.15, 0.8, 0.0, label))
+    return out
+
+
+def build_world(net, features, signals, closed_lanes, rng) -> World:
+    """The town's ground raster and static boxes (module docstring)."""
+    origin, ground = ground_raster(net, features)
+    rows = (_buildings(origin, ground, rng) + _roadside(net, ground, origin, rng, closed_lanes)
+            + _street_furniture(features, signals))
+    params = np.array([r[:7] for r in rows], np.float64).reshape(-1, 7)
+    labels = np.array([r[7] for r in rows], np.uint8)
+    return World(origin=origin, ground=ground, boxes=Boxes(params, labels))
