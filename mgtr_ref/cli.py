@@ -4,6 +4,7 @@
     mgtr-ref show FILE [--scenario ID] --out PNG     draw one scenario in bird's-eye view
     mgtr-ref metrics | evaluate | submit             evaluation (``mgtr_ref.cli_metrics``)
     mgtr-ref goals | describe | train | predict      the model (``mgtr_ref.cli_model``)
+    mgtr-ref simulate --scenes N --seed S --out DIR  sample-town scenes (``mgtr_ref.town``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -37,6 +38,7 @@ from collections import Counter
 
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
+from mgtr_ref.town.simulate import add_command as add_simulate_command
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
@@ -131,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(run=_show)
     add_commands(sub)
     add_model_commands(sub)
+    add_simulate_command(sub)
     return parser
 
 

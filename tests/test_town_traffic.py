@@ -74,3 +74,20 @@ def test_scenes_look_like_womd(town, tmp_path):
     write_scenarios(tmp_path / "s.tfrecord", scenes)
     assert all(scenarios_equal(a, b) for a, b in zip(read_scenarios(tmp_path / "s.tfrecord"),
                                                      scenes, strict=True))
+
+
+def test_simulate_is_deterministic_whatever_the_workers(tmp_path):
+    from mgtr_ref.cli import main
+
+    for workers, name in ((1, "a"), (2, "b")):
+        assert main(["simulate", "--scenes", "2", "--seed", "3", "--split", "samples",
+                     "--workers", str(workers), "--out", str(tmp_path / name)]) == 0
+    a = (tmp_path / "a" / "samples.tfrecord-00000-of-00001").read_bytes()
+    assert a == (tmp_path / "b" / "samples.tfrecord-00000-of-00001").read_bytes()
+    scenes = read_scenarios(tmp_path / "a" / "samples.tfrecord-00000-of-00001")
+    assert len(scenes) == 2 and all(s.lidar is not None and len(s.lidar.points) > 1000
+                                    for s in scenes)
+    import json
+    manifest = json.loads((tmp_path / "a" / "manifest_samples.json").read_text())
+    assert manifest["scenes"] == 2 and manifest["seed"] == 3 and manifest["towns"]
+    assert "ROAD" in manifest["lidar_points_per_class"]

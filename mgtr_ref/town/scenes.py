@@ -128,7 +128,7 @@ def hash_id(name: str) -> int:
 
 
 def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rng,
-                    count: int) -> list[Scenario]:
+                    count: int, map_radius: float = 150.0) -> list[Scenario]:
     """Up to ``count`` scenarios from non-overlapping windows, one random SDC each."""
     scenes = []
     for w, start in enumerate(range(0, len(log.times) - STEPS + 1, STEPS)):
@@ -138,5 +138,6 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
         if len(options) == 0:
             continue
         sdc = int(options[rng.integers(len(options))])
-        scenes.append(cut_scenario(log, features, table, start, sdc, f"{town}_{w:03d}", rng))
+        scenes.append(cut_scenario(log, features, table, start, sdc, f"{town}_{w:03d}", rng,
+                                   map_radius=map_radius))
     return scenes

@@ -1,0 +1,158 @@
+"""``mgtr-ref simulate``: towns -> traffic -> WOMD scenarios with LiDAR, in TFRecord shards.
+
+For each town (a seeded ``random_town``): build the network and its WOMD map, simulate the
+traffic, build the 3-D world, cut scenarios around self-driving cars and give each one the
+LiDAR sweep of its current step. Towns are independent, so they run in parallel worker
+processes; every town's seed comes from the master seed (``numpy.random.SeedSequence``), so the
+output depends on the seed only, never on the number of workers.
+
+The output directory gets ``<split>.tfrecord-00000-of-000NN`` shards and ``manifest.json``
+(counts per agent type, map feature counts, LiDAR points per class, towns, seed, version).
+
+Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviations.md``).
+"""
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
+from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
+from mgtr_ref.town.network import build_network, load_network, random_town
+from mgtr_ref.town.scenes import CURRENT, STEPS, scenes_from_log
+from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
+from mgtr_ref.town.womd_map import network_map
+from mgtr_ref.town.world import build_world
+
+GENERATOR_VERSION = "town-1"
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """How many scenes per town, the traffic, the LiDAR and the map crop."""
+
+    scenes_per_town: int = 8
+    demand: DemandSpec = field(default_factory=DemandSpec)
+    lidar: LidarSpec = field(default_factory=LidarSpec)
+    map_radius: float = 100.0       # m around the self-driving car kept in the map
+    scenes_per_shard: int = 64
+
+
+def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, list[Scenario]]:
+    """Everything for one town (module docstring); returns its spec and its scenarios."""
+    rng = np.random.default_rng(seed)
+    spec = random_town(rng, f"town{index:04d}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = build_network(spec, tmp)
+        net = load_network(path)
+        duration = config.scenes_per_town * STEPS * 0.1 + 1.0
+        demand = replace(config.demand, duration=duration, seed=int(rng.integers(1 << 30)))
+        log = simulate_traffic(path, net, demand)
+        features, table, _ = network_map(net, rng)
+        world = build_world(net, features, table, log.closed_lanes, rng)
+    scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
+                             map_radius=config.map_radius)
+    for scene in scenes:  # the current step's sweep
+        t = scene.tracks
+        now = t.valid[:, CURRENT]
+        sdc = int(np.flatnonzero(np.flatnonzero(now) == scene.sdc_track_index)[0])
+        boxes = agent_boxes(t.states[now, CURRENT], t.object_types[now], skip=sdc)
+        pose = t.states[scene.sdc_track_index, CURRENT]
+        scene.lidar = sense(world, boxes, pose[:2], float(pose[6]), float(pose[5]),
+                            config.lidar, rng, CURRENT)
+    return asdict(spec), scenes
+
+
+def _town_job(args):
+    index, seed, config = args
+    return index, *town_scenes(index, seed, config)
+
+
+def town_seeds(seed: int, split: str, towns: int) -> list[int]:
+    """Independent seeds for the towns of a split (splits never share towns)."""
+    key = {"train": 0, "val": 1, "test": 2, "samples": 3}.get(split, 4)
+    children = np.random.SeedSequence([seed, key]).spawn(towns)
+    return [int(c.generate_state(1)[0]) for c in children]
+
+
+def _manifest_counts(scenes: list[Scenario]) -> dict:
+    tracks, targets, features, points = Counter(), Counter(), Counter(), Counter()
+    for s in scenes:
+        tracks.update(ObjectType(int(t)).name for t in s.tracks.object_types)
+        targets.update(ObjectType(int(s.tracks.object_types[r.track_index])).name
+                       for r in s.tracks_to_predict)
+        features.update(MAP_FEATURE_KINDS[type(f)] for f in s.map_features)
+        if s.lidar is not None:
+            points.update({LidarClass(int(k)).name: int(v) for k, v in
+                           zip(*np.unique(s.lidar.labels, return_counts=True), strict=True)})
+    return {"tracks_per_type": dict(tracks), "tracks_to_predict_per_type": dict(targets),
+            "map_features": dict(features), "lidar_points_per_class": dict(points)}
+
+
+def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int = 1,
+             config: SimulationConfig | None = None, progress: bool = True) -> dict:
+    """Write ``scenes`` scenarios of fresh towns to ``out_dir``; returns the manifest."""
+    from tqdm import tqdm
+
+    from mgtr_ref.io import write_scenarios
+
+    config = config or SimulationConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start, towns, collected = time.perf_counter(), [], []
+    seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
+    bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        batch = max(workers, 1)
+        for lo in range(0, len(seeds), batch):  # towns in order, a batch at a time
+            jobs = [(i, seeds[i], config) for i in range(lo, min(lo + batch, len(seeds)))]
+            for _, spec, town in sorted(pool.map(_town_job, jobs), key=lambda r: r[0]):
+                take = town[: scenes - len(collected)]
+                collected += take
+                towns.append({**spec, "scenes": len(take)})
+                bar.update(len(take))
+            if len(collected) >= scenes:
+                break
+    bar.close()
+    shards = max(1, -(-len(collected) // config.scenes_per_shard))
+    for k in range(shards):  # fixed-size shards
+        part = collected[k * config.scenes_per_shard:(k + 1) * config.scenes_per_shard]
+        write_scenarios(out / f"{split}.tfrecord-{k:05d}-of-{shards:05d}", part)
+    manifest = {"split": split, "scenes": len(collected), "seed": seed,
+                "generator_version": GENERATOR_VERSION, "towns": towns,
+                "seconds": round(time.perf_counter() - start, 1),
+                "config": asdict(config), **_manifest_counts(collected)}
+    (out / f"manifest_{split}.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+# The laptop preset: splits for the ablation; validation and test towns never train.
+LAPTOP_SPLITS = {"train": 4000, "val": 500, "test": 500}
+
+
+def add_command(sub) -> None:
+    """Register ``mgtr-ref simulate`` on an argparse subparsers object."""
+    p = sub.add_parser("simulate", help="simulate sample-town scenes (SUMO traffic + LiDAR)")
+    p.add_argument("--scenes", type=int, default=24, help="scenes to write (one split)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--split", default="train", help="split name: train, val, test, samples")
+    p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
+    p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(run=_run)
+
+
+def _run(args) -> None:
+    splits = LAPTOP_SPLITS if args.preset == "laptop" else {args.split: args.scenes}
+    for split, count in splits.items():
+        manifest = simulate(args.out, count, args.seed, split, args.workers)
+        print(f"{split}: {manifest['scenes']} scenes from {len(manifest['towns'])} towns in "
+              f"{manifest['seconds']} s -> {args.out}")
