@@ -66,3 +66,20 @@ def test_agents_become_boxes_with_waymo_classes():
     assert boxes.labels.tolist() == [LidarClass.CAR, LidarClass.BUS, LidarClass.BICYCLE,
                                      LidarClass.BICYCLIST, LidarClass.PEDESTRIAN]
     np.testing.assert_allclose(boxes.params[:, 2], [0, 0, 0, 0.9, 0])    # bottoms on the ground
+
+
+def test_sector_search_equals_testing_every_box():
+    from mgtr_ref.town.lidar import _slab, ray_directions
+
+    rng = np.random.default_rng(0)
+    params = np.c_[rng.uniform(-40, 40, (300, 2)), np.zeros(300), rng.uniform(0.3, 12, (300, 2)),
+                   rng.uniform(0.5, 8, 300), rng.uniform(-np.pi, np.pi, 300)]
+    boxes = Boxes(params, rng.integers(1, 23, 300).astype(np.uint8))
+    origin = np.array([0.5, -0.3, 1.9])
+    dirs = ray_directions(LidarSpec(beams=8, azimuth_steps=500))
+    dist, label = hit_boxes(origin, dirs, boxes)
+    every = _slab(origin, dirs, params)
+    np.testing.assert_array_equal(dist, every.min(1))
+    hit = np.isfinite(dist)
+    assert hit.mean() > 0.3
+    np.testing.assert_array_equal(label[hit], boxes.labels[every.argmin(1)][hit])

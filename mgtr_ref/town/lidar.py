@@ -80,32 +80,60 @@ def ray_directions(spec: LidarSpec) -> np.ndarray:
     return dirs.reshape(-1, 3)
 
 
-def hit_boxes(origin: np.ndarray, dirs: np.ndarray, boxes: Boxes, chunk: int = 4096):
-    """Nearest box hit of each ray (slab test in each box's frame): (R,) distance, (R,) class."""
+def _slab(origin: np.ndarray, dirs: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """(r,) rays x (m,) boxes -> (r, m) distance of the entry hit (inf where none)."""
+    c, s = np.cos(params[:, 6]), np.sin(params[:, 6])
+    rel = origin[None, :2] - params[:, :2]                                # (m, 2)
+    o = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1],
+                  origin[2] - (params[:, 2] + params[:, 5] / 2)], 1)      # (m, 3) local origin
+    half = params[:, 3:6] / 2
+    dl = np.stack([c * dirs[:, None, 0] + s * dirs[:, None, 1],
+                   -s * dirs[:, None, 0] + c * dirs[:, None, 1],
+                   np.broadcast_to(dirs[:, None, 2], (len(dirs), len(params)))], -1)  # (r, m, 3)
+    dl = np.where(np.abs(dl) < 1e-12, 1e-12, dl)                          # no 0/0
+    t1, t2 = (-half - o) / dl, (half - o) / dl
+    near = np.minimum(t1, t2).max(-1)
+    far = np.maximum(t1, t2).min(-1)
+    return np.where((far >= near) & (near > 0), near, np.inf)
+
+
+def _box_spans(origin: np.ndarray, params: np.ndarray):
+    """Azimuth centre and half-span (rad) of each box seen from ``origin``."""
+    c, s = np.cos(params[:, 6]), np.sin(params[:, 6])
+    corners = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) / 2          # (4, 2)
+    dx = corners[:, 0, None] * params[:, 3] * c - corners[:, 1, None] * params[:, 4] * s
+    dy = corners[:, 0, None] * params[:, 3] * s + corners[:, 1, None] * params[:, 4] * c
+    px, py = params[:, 0] - origin[0], params[:, 1] - origin[1]
+    centre = np.arctan2(py, px)                                           # (m,)
+    ang = np.arctan2(py + dy, px + dx)                                    # (4, m)
+    span = np.abs((ang - centre + np.pi) % (2 * np.pi) - np.pi).max(0)
+    inside = np.hypot(px, py) <= np.hypot(params[:, 3], params[:, 4])     # may surround us
+    return centre, np.where(inside, np.pi, span)
+
+
+def hit_boxes(origin: np.ndarray, dirs: np.ndarray, boxes: Boxes, sectors: int = 64):
+    """Nearest box hit of each ray (slab test in each box's frame): (R,) distance, (R,) class.
+
+    Rays are grouped into azimuth sectors; each sector tests only the boxes whose azimuth span
+    overlaps it, which keeps the work near O(R · boxes per sector)."""
     best = np.full(len(dirs), np.inf)
     label = np.zeros(len(dirs), np.uint8)
     if not len(boxes.labels):
         return best, label
-    p = boxes.params
-    c, s = np.cos(p[:, 6]), np.sin(p[:, 6])
-    rel = origin[None, :2] - p[:, :2]                                     # (M, 2)
-    o = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1],
-                  origin[2] - (p[:, 2] + p[:, 5] / 2)], 1)                # (M, 3) local origin
-    half = p[:, 3:6] / 2                                                  # (M, 3)
-    for lo in range(0, len(dirs), chunk):  # chunks of rays bound the (R, M) arrays
-        d = dirs[lo: lo + chunk]
-        dl = np.stack([c * d[:, None, 0] + s * d[:, None, 1], -s * d[:, None, 0]
-                       + c * d[:, None, 1], np.broadcast_to(d[:, None, 2], (len(d), len(p)))],
-                      -1)                                                 # (r, M, 3)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1, t2 = (-half - o) / dl, (half - o) / dl
-        near = np.nanmax(np.minimum(t1, t2), -1)
-        far = np.nanmin(np.maximum(t1, t2), -1)
-        hit = (far >= near) & (near > 0)
-        dist = np.where(hit, near, np.inf)                                # (r, M)
-        k = dist.argmin(1)
-        best[lo: lo + chunk] = dist[np.arange(len(d)), k]
-        label[lo: lo + chunk] = boxes.labels[k]
+    centre, span = _box_spans(origin, boxes.params)
+    azimuth = np.arctan2(dirs[:, 1], dirs[:, 0])
+    sector = ((azimuth + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors
+    width = np.pi / sectors
+    for k in range(sectors):  # azimuth sectors
+        rays = np.flatnonzero(sector == k)
+        mid = -np.pi + (k + 0.5) * 2 * width
+        overlap = np.abs((centre - mid + np.pi) % (2 * np.pi) - np.pi) <= span + width
+        if not len(rays) or not overlap.any():
+            continue
+        dist = _slab(origin, dirs[rays], boxes.params[overlap])           # (r, m)
+        j = dist.argmin(1)
+        best[rays] = dist[np.arange(len(rays)), j]
+        label[rays] = boxes.labels[overlap][j]
     return best, label
 
 
@@ -137,8 +165,7 @@ def sense(world: World, agents: Boxes, pose_xy: np.ndarray, heading: float, roof
     boxes = Boxes.concat([world.boxes, agents])
     reach = spec.max_range + np.hypot(boxes.params[:, 3], boxes.params[:, 4])
     near = np.hypot(*(boxes.params[:, :2] - origin[:2]).T) <= reach
-    box_t, box_label = hit_boxes(origin, dirs, Boxes(boxes.params[near], boxes.labels[near]),
-                                 chunk=2048)
+    box_t, box_label = hit_boxes(origin, dirs, Boxes(boxes.params[near], boxes.labels[near]))
     ground_t, ground_label = hit_ground(origin, dirs, world)
     use_box = box_t < ground_t
     dist = np.where(use_box, box_t, ground_t)
