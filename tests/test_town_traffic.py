@@ -91,3 +91,26 @@ def test_simulate_is_deterministic_whatever_the_workers(tmp_path):
     manifest = json.loads((tmp_path / "a" / "manifest_samples.json").read_text())
     assert manifest["scenes"] == 2 and manifest["seed"] == 3 and manifest["towns"]
     assert "ROAD" in manifest["lidar_points_per_class"]
+
+
+def test_pedestrians_walk_where_pedestrians_may_and_at_walking_speed(town):
+    from mgtr_ref.town.world import CELL, _fill_polygon, _paint
+
+    _, net, log = town
+    walker = np.array([k == "walker" for k in log.kinds])
+    s, v = log.states[walker], log.valid[walker]
+    both = v[:, 1:] & v[:, :-1]
+    step = np.linalg.norm(np.diff(s[..., :2], axis=1), axis=-1)[both]
+    assert step.max() <= 0.3 and np.hypot(s[..., 7], s[..., 8])[v].max() < 3.0
+    (x0, y0), (x1, y1) = net.getBBoxXY()
+    origin = np.array([x0 - 40, y0 - 40])
+    allowed = np.zeros((int((y1 - y0 + 80) / CELL) + 1, int((x1 - x0 + 80) / CELL) + 1), np.uint8)
+    for edge in net.getEdges(withInternal=True):  # sidewalks, crossings, walking areas + 1 m
+        for lane in edge.getLanes():
+            if lane.allows("pedestrian") and not lane.allows("passenger"):
+                shape = np.asarray(lane.getShape())[:, :2]
+                if edge.getFunction() == "walkingarea":
+                    _fill_polygon(allowed, origin, shape, 1)
+                _paint(allowed, origin, shape, lane.getWidth() / 2 + 1.0, 1)
+    ij = np.floor((s[v][:, :2] - origin) / CELL).astype(int)
+    assert (allowed[ij[:, 1], ij[:, 0]] == 1).all()

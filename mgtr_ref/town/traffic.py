@@ -201,6 +201,33 @@ def smooth_headings(states: np.ndarray, window: int = 5) -> np.ndarray:
     return out
 
 
+def repair_walker(states: np.ndarray, max_step: float = 0.25) -> np.ndarray:
+    """Spread SUMO's pedestrian jumps over time; derive velocity and heading from motion.
+
+    SUMO's pedestrian model sometimes moves a walker by metres in one step where it crosses a
+    walking area. Each such jump is replaced by a straight walk over enough steps that no step
+    exceeds ``max_step`` (2.5 m/s), centred on the jump. states: (S, 9) valid steps in order."""
+    xy = states[:, :2].copy()
+    for t in np.flatnonzero(np.linalg.norm(np.diff(xy, axis=0), axis=1) > max_step):
+        jump = float(np.linalg.norm(xy[t + 1] - xy[t]))
+        half = int(np.ceil(jump / max_step / 2)) + 2
+        a, b = max(t - half, 0), min(t + 1 + half, len(xy) - 1)
+        frac = (np.arange(a, b + 1) - a) / max(b - a, 1)
+        xy[a: b + 1] = xy[a] + frac[:, None] * (xy[b] - xy[a])
+    out = states.copy()
+    out[:, :2] = xy
+    if len(xy) > 1:
+        out[:, 7:9] = np.gradient(xy, STEP, axis=0)
+    speed = np.hypot(out[:, 7], out[:, 8])
+    heading = np.where(speed > 0.2, np.arctan2(out[:, 8], out[:, 7]), np.nan)
+    filled = np.where(np.isnan(heading), np.nan, heading)
+    for t in range(len(filled)):  # keep the last heading while standing
+        if np.isnan(filled[t]):
+            filled[t] = filled[t - 1] if t else states[0, 6]
+    out[:, 6] = filled
+    return out
+
+
 def _to_log(records: dict, sizes: dict, steps: int, signals, closed, parked) -> TrafficLog:
     ids = sorted(records)
     states = np.zeros((len(ids), steps, 9))
@@ -208,8 +235,7 @@ def _to_log(records: dict, sizes: dict, steps: int, signals, closed, parked) -> 
     for a, agent in enumerate(ids):  # one track each
         index = np.array([s for s, _ in records[agent]])
         track = np.array([v for _, v in records[agent]])
-        if sizes[agent][0] != "walker":
-            track = smooth_headings(track)
+        track = repair_walker(track) if sizes[agent][0] == "walker" else smooth_headings(track)
         states[a, index] = track
         valid[a, index] = True
     kinds = [sizes[a][0] for a in ids]

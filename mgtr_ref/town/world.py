@@ -107,16 +107,16 @@ def ground_raster(net, features, margin: float = 40.0):
     shape = (int((y1 - y0 + 2 * margin) / CELL) + 1, int((x1 - x0 + 2 * margin) / CELL) + 1)
     ground = np.full(shape, LidarClass.OTHER_GROUND, np.uint8)
     edges = net.getEdges(withInternal=True)
-    for edge in edges:  # walkers' areas first, roads over them
+    for node in net.getNodes():  # junction surfaces first: their corners are walking areas
+        if len(node.getShape()) >= 3:
+            _fill_polygon(ground, origin, np.asarray(node.getShape())[:, :2], LidarClass.ROAD)
+    for edge in edges:  # walkers' areas, then the roads over them
         for lane in edge.getLanes():
             shape_xy = np.asarray(lane.getShape())[:, :2]
             if edge.getFunction() == "walkingarea":
                 _fill_polygon(ground, origin, shape_xy, LidarClass.WALKABLE)
             elif lane.allows("pedestrian") and not drivable(lane):
                 _paint(ground, origin, shape_xy, lane.getWidth() / 2, LidarClass.SIDEWALK)
-    for node in net.getNodes():  # junction surfaces
-        if len(node.getShape()) >= 3:
-            _fill_polygon(ground, origin, np.asarray(node.getShape())[:, :2], LidarClass.ROAD)
     for edge in edges:
         for lane in edge.getLanes():
             if drivable(lane) or edge.getFunction() == "crossing":
