@@ -86,3 +86,17 @@ def test_the_map_round_trips_through_a_womd_file(grid, tmp_path):
                                             np.zeros(0, np.int32), np.zeros((0, 3))))
     write_scenarios(tmp_path / "town.tfrecord", [scene])
     assert scenarios_equal(read_scenarios(tmp_path / "town.tfrecord")[0], scene)
+
+
+def test_footpaths_cross_blocks_but_are_not_in_the_map(grid):
+    net, features, _, lane_ids = grid
+    paths = [e for e in net.getEdges() if e.getID().startswith("footpath")]
+    assert paths and all(lane.allows("pedestrian") and not lane.allows("passenger")
+                         for e in paths for lane in e.getLanes())
+    assert not any(i.startswith("footpath") for i in lane_ids)
+    # No map feature runs along the middle of a footpath.
+    for e in paths:
+        mid = np.mean(np.asarray(e.getShape())[:, :2], axis=0)
+        nearest = min(np.linalg.norm(f.polyline[:, :2] - mid, axis=1).min()
+                      for f in features if isinstance(f, (LaneCenter, RoadLine)))
+        assert nearest > 5.0

@@ -47,6 +47,7 @@ class TownSpec:
     signal_fraction: float = 0.5  # share of junctions (3+ roads) with traffic lights; the others
                                   # are all-way stops
     bike_lanes: bool = False      # add bike lanes
+    footpaths: int = 3            # pedestrian paths across blocks (parks): not in the map
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -69,6 +70,48 @@ def _layout_args(spec: TownSpec) -> list[str]:
             "--rand.neighbor-dist1", "0", "--rand.neighbor-dist2", "1"]
 
 
+def _crosses(a: np.ndarray, b: np.ndarray, segments: np.ndarray) -> bool:
+    """Does the open segment a-b cross any of (S, 2, 2) segments (touching ends excluded)?"""
+    p, r = segments[:, 0], segments[:, 1] - segments[:, 0]
+    s = b - a
+    denom = r[:, 0] * s[1] - r[:, 1] * s[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((a[0] - p[:, 0]) * s[1] - (a[1] - p[:, 1]) * s[0]) / denom
+        u = ((a[0] - p[:, 0]) * r[:, 1] - (a[1] - p[:, 1]) * r[:, 0]) / denom
+    return bool(((t > 0.02) & (t < 0.98) & (u > 0.02) & (u < 0.98)).any())
+
+
+def footpath_edges(net, count: int, rng) -> list[tuple[str, str]]:
+    """Pairs of junctions to join by a straight footpath through a block: 60-250 m apart, not
+    joined by a road, and crossing no road on the way (a path through a park or a plaza)."""
+    roads = [e for e in net.getEdges() if e.getFunction() == ""]
+    segments = np.array([seg for e in roads for seg in zip(e.getShape()[:-1], e.getShape()[1:],
+                                                           strict=True)], np.float64)
+    nodes = sorted((n for n in net.getNodes() if n.getType() != "dead_end"),
+                   key=lambda n: n.getID())
+    joined = {frozenset((e.getFromNode().getID(), e.getToNode().getID())) for e in roads}
+    pairs = []
+    for i in rng.permutation(len(nodes)):  # random first junction, nearest fitting partner
+        a = np.array(nodes[i].getCoord()[:2])
+        for j in np.argsort([np.hypot(*(np.array(n.getCoord()[:2]) - a)) for n in nodes]):
+            b = np.array(nodes[j].getCoord()[:2])
+            pair = frozenset((nodes[i].getID(), nodes[j].getID()))
+            if (60 <= np.hypot(*(b - a)) <= 250 and pair not in joined
+                    and pair not in {frozenset(p) for p in pairs}
+                    and not _crosses(a, b, segments)):
+                pairs.append((nodes[i].getID(), nodes[j].getID()))
+                break
+        if len(pairs) >= count:
+            break
+    return pairs
+
+
+def _write_footpaths(pairs, path: Path) -> None:
+    rows = [f'    <edge id="footpath{k}" from="{a}" to="{b}" numLanes="1" width="2.5" speed="3"'
+            f' allow="pedestrian" spreadType="center"/>' for k, (a, b) in enumerate(pairs)]
+    path.write_text("<edges>\n" + "\n".join(rows) + "\n</edges>\n")
+
+
 def _run(spec: TownSpec, args: list[str], out: Path) -> None:
     done = subprocess.run(args, capture_output=True, text=True, env={**os.environ})
     if done.returncode != 0 or not out.exists():
@@ -81,7 +124,8 @@ def build_network(spec: TownSpec, directory) -> Path:
 
     Two passes: ``netgenerate`` builds the roads with all-way-stop junctions, sidewalks,
     crossings and bike lanes; ``netconvert`` then puts traffic lights on a seeded random share
-    (``signal_fraction``) of the junctions where three or more roads meet."""
+    (``signal_fraction``) of the junctions where three or more roads meet, and adds
+    ``footpaths`` pedestrian-only paths across blocks (``footpath_edges``)."""
     directory = Path(directory)
     draft, out = directory / f"{spec.name}.draft.net.xml", directory / f"{spec.name}.net.xml"
     args = [sumo_binary("netgenerate"), *_layout_args(spec),
@@ -107,6 +151,11 @@ def build_network(spec: TownSpec, directory) -> Path:
     args = [sumo_binary("netconvert"), "-s", str(draft), "--crossings.guess", "true",
             "--crossings.guess.speed-threshold", "40", "--junctions.corner-detail", "5",
             "--no-turnarounds", "true", "-o", str(out)]
+    pairs = footpath_edges(net, spec.footpaths, rng)
+    if pairs:
+        extra = directory / f"{spec.name}.footpaths.edg.xml"
+        _write_footpaths(pairs, extra)
+        args += ["-e", str(extra)]
     if signals:
         args += ["--tls.set", ",".join(signals)]
     _run(spec, args, out)
@@ -131,4 +180,5 @@ def random_town(rng: np.random.Generator, name: str) -> TownSpec:
     return TownSpec(name=name, layout=layout, size=size, spacing=float(rng.uniform(90, 180)),
                     lanes=lanes, random_lanes=bool(rng.random() < 0.4), speed=speed,
                     signal_fraction=float(rng.uniform(0.3, 0.8)),
-                    bike_lanes=bool(rng.random() < 0.5), seed=int(rng.integers(1 << 30)))
+                    bike_lanes=bool(rng.random() < 0.5), footpaths=int(rng.integers(2, 6)),
+                    seed=int(rng.integers(1 << 30)))

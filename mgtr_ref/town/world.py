@@ -116,7 +116,9 @@ def ground_raster(net, features, margin: float = 40.0):
             if edge.getFunction() == "walkingarea":
                 _fill_polygon(ground, origin, shape_xy, LidarClass.WALKABLE)
             elif lane.allows("pedestrian") and not drivable(lane):
-                _paint(ground, origin, shape_xy, lane.getWidth() / 2, LidarClass.SIDEWALK)
+                kind = (LidarClass.WALKABLE if edge.getID().startswith("footpath")
+                        else LidarClass.SIDEWALK)                         # park paths vs sidewalks
+                _paint(ground, origin, shape_xy, lane.getWidth() / 2, kind)
     for edge in edges:
         for lane in edge.getLanes():
             if drivable(lane) or edge.getFunction() == "crossing":
@@ -184,17 +186,17 @@ def _roadside(net, world_ground, origin, rng, closed_lanes) -> list:
 
 
 def _works(lane) -> list:
-    """Cones every 3 m along the middle 60 % of a closed lane, barriers at both ends."""
+    """Cones every 3 m along a closed lane (but its first and last 5 %), barriers at the ends."""
     shape = np.asarray(lane.getShape())[:, :2]
     seg = np.linalg.norm(np.diff(shape, axis=0), axis=1)
     arc = np.r_[0, np.cumsum(seg)]
     out = []
-    for s in np.arange(arc[-1] * 0.2, arc[-1] * 0.8, 3.0):
+    for s in np.arange(arc[-1] * 0.05, arc[-1] * 0.95, 3.0):
         x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
         out.append(_box(x, y, 0.0, 0.4, 0.4, 0.7, 0.0, LidarClass.CONSTRUCTION_CONE))
     d = shape[-1] - shape[0]
     heading = float(np.arctan2(d[1], d[0]))
-    for s in (arc[-1] * 0.2 - 1.0, arc[-1] * 0.8 + 1.0):
+    for s in (arc[-1] * 0.05 - 1.0, arc[-1] * 0.95 + 1.0):
         x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
         out.append(_box(x, y, 0.0, 0.4, lane.getWidth() * 0.9, 1.0, heading,
                         LidarClass.CONSTRUCTION_CONE))
