@@ -114,3 +114,16 @@ def test_pedestrians_walk_where_pedestrians_may_and_at_walking_speed(town):
                 _paint(allowed, origin, shape, lane.getWidth() / 2 + 1.0, 1)
     ij = np.floor((s[v][:, :2] - origin) / CELL).astype(int)
     assert (allowed[ij[:, 1], ij[:, 0]] == 1).all()
+
+
+def test_vehicles_stop_at_red_lights_and_stats_are_sane(town):
+    from mgtr_ref.town.stats import red_light_entries, traffic_statistics
+
+    _, net, log = town
+    features, table, _ = network_map(net, np.random.default_rng(0))
+    entries = red_light_entries(log, table, features)
+    assert entries["junction_entries_at_signals"] > 20
+    assert entries["entries_against_red"] <= 0.02 * entries["junction_entries_at_signals"]
+    stats = traffic_statistics(log)
+    assert stats["walker"]["speed_p99"] < 2.5 and stats["car"]["speed_p99"] < 19.0
+    assert stats["car"]["accel_p99"] < 6.0 and stats["car"]["heading_error_p99_deg"] < 20

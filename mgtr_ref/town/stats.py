@@ -1,0 +1,113 @@
+"""Realism statistics of a simulated town, and the effects the ablation will measure.
+
+``traffic_statistics(log)``: speed, acceleration and step length per agent kind, and how well
+headings follow motion. ``pedestrian_surfaces(log, world, features)``: where walkers walk.
+``scene_effects(scene)``: on one scenario, the share of pedestrians' future positions on
+ground that LiDAR shows as walkable (sidewalks, footpaths, plazas) but the map does not.
+``red_light_entries(log, table, features)``: vehicles entering a junction against a red.
+
+Deviations from the paper: none (data checks).
+"""
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.path import Path as PolyPath
+
+from mgtr_ref.scenario import Crosswalk, LidarClass, ObjectType
+from mgtr_ref.town.traffic import STEP, TrafficLog
+
+WALKING = (LidarClass.SIDEWALK, LidarClass.WALKABLE, LidarClass.CURB)
+
+
+def _kind_mask(log: TrafficLog, kind: str) -> np.ndarray:
+    return np.array([k == kind and a not in log.parked for k, a in zip(log.kinds, log.agent_ids,
+                                                                       strict=True)])
+
+
+def traffic_statistics(log: TrafficLog) -> dict:
+    """Per kind: speed p50/p99/max (m/s), |acceleration| p99/max (m/s²), longest step (m)."""
+    out = {}
+    for kind in sorted(set(log.kinds)):
+        m = _kind_mask(log, kind)
+        s, v = log.states[m], log.valid[m]
+        both = v[:, 1:] & v[:, :-1]
+        speed = np.hypot(s[..., 7], s[..., 8])
+        accel = np.abs(np.diff(speed, axis=1)) / STEP
+        step = np.linalg.norm(np.diff(s[..., :2], axis=1), axis=-1)
+        moving = both & (speed[:, 1:] > 2.0)
+        d = np.diff(s[..., :2], axis=1)[moving]
+        off = np.abs((np.arctan2(d[:, 1], d[:, 0]) - s[:, 1:, 6][moving] + np.pi)
+                     % (2 * np.pi) - np.pi)
+        out[kind] = {"agents": int(m.sum()),
+                     "speed_p50": float(np.percentile(speed[v], 50)),
+                     "speed_p99": float(np.percentile(speed[v], 99)),
+                     "speed_max": float(speed[v].max()),
+                     "accel_p99": float(np.percentile(accel[both], 99)),
+                     "accel_max": float(accel[both].max()), "step_max": float(step[both].max()),
+                     "heading_error_p99_deg": float(np.degrees(np.percentile(off, 99)))
+                     if len(off) else 0.0}
+    return out
+
+
+def pedestrian_surfaces(log: TrafficLog, world, features) -> dict:
+    """Shares of walker positions on sidewalks/footpaths/plazas, on crosswalks, elsewhere."""
+    m = _kind_mask(log, "walker")
+    xy = log.states[m][log.valid[m]][:, :2]
+    ground = world.ground_class(xy)
+    on_walk = np.isin(ground, WALKING)
+    crossing = np.zeros(len(xy), bool)
+    for f in features:
+        if isinstance(f, Crosswalk):
+            crossing |= PolyPath(f.polygon[:, :2]).contains_points(xy, radius=1.0)
+    return {"positions": int(len(xy)), "walkable_ground": float(on_walk.mean()),
+            "crosswalk": float((crossing & ~on_walk).mean()),
+            "elsewhere": float((~on_walk & ~crossing).mean())}
+
+
+def scene_effects(scene) -> dict:
+    """Share of pedestrians' future positions on LiDAR-visible walkable ground off the map."""
+    from scipy.spatial import cKDTree
+
+    if scene.lidar is None:
+        return {"pedestrian_future_positions": 0, "on_visible_unmapped_walkable": 0.0}
+    pts = scene.lidar.points_world()
+    walk = pts[np.isin(scene.lidar.labels, WALKING), :2]
+    t = scene.tracks
+    peds = t.object_types == ObjectType.PEDESTRIAN
+    future = t.states[peds, scene.current_time_index + 1:, :2][t.valid[peds,
+                                                                   scene.current_time_index + 1:]]
+    if not len(future) or not len(walk):
+        return {"pedestrian_future_positions": int(len(future)),
+                "on_visible_unmapped_walkable": 0.0}
+    visible = cKDTree(walk).query(future, distance_upper_bound=1.0)[0] < np.inf
+    mapped = np.zeros(len(future), bool)
+    for f in scene.map_features:
+        if isinstance(f, Crosswalk):
+            mapped |= PolyPath(f.polygon[:, :2]).contains_points(future, radius=1.0)
+    return {"pedestrian_future_positions": int(len(future)),
+            "on_visible_unmapped_walkable": float((visible & ~mapped).mean())}
+
+
+def red_light_entries(log: TrafficLog, table, features) -> dict:
+    """Vehicles entering a junction lane against a red shown for at least 2 s, against all
+    vehicle entries (a vehicle is *entering* while within 1 m of the lane's first 3 m)."""
+    from scipy.spatial import cKDTree
+
+    polylines = {f.id: f.polyline[:7, :2] for f in features if hasattr(f, "interpolating")}
+    m = np.array([k in ("car", "truck", "bus") for k in log.kinds])
+    s, v = log.states[m], log.valid[m]
+    entries = violations = 0
+    lag = round(2.0 / STEP)
+    for tls, links in table.links.items():
+        states = log.signals.get(tls, [])
+        for index, (lane_id, _) in links.items():
+            red = np.array([len(x) > index and x[index] in "rR" for x in states])
+            long_red = red & np.r_[np.zeros(lag, bool), red[:-lag]] if len(red) > lag else red
+            tree = cKDTree(polylines[lane_id])
+            d = tree.query(s[..., :2].reshape(-1, 2))[0].reshape(v.shape)    # (A, S)
+            inside = v & (d < 1.0) & (np.hypot(s[..., 7], s[..., 8]) > 1.0)
+            first = inside & ~np.c_[np.zeros((len(s), 1), bool), inside[:, :-1]]  # entering
+            entries += int(first.sum())
+            violations += int((first & long_red[None, : first.shape[1]]).sum())
+    return {"junction_entries_at_signals": entries,
+            "entries_against_red": violations}
