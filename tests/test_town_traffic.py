@@ -127,3 +127,15 @@ def test_vehicles_stop_at_red_lights_and_stats_are_sane(town):
     stats = traffic_statistics(log)
     assert stats["walker"]["speed_p99"] < 2.5 and stats["car"]["speed_p99"] < 19.0
     assert stats["car"]["accel_p99"] < 6.0 and stats["car"]["heading_error_p99_deg"] < 20
+
+
+def test_lidar_ground_under_walkers_is_walkable(town):
+    from mgtr_ref.town.stats import pedestrian_surfaces
+    from mgtr_ref.town.world import Boxes, World, ground_raster
+
+    _, net, log = town
+    features, _, _ = network_map(net, np.random.default_rng(0))
+    origin, ground = ground_raster(net, features)
+    world = World(origin, ground, Boxes(np.zeros((0, 7)), np.zeros(0, np.uint8)))
+    where = pedestrian_surfaces(log, world, features)
+    assert where["elsewhere"] < 0.03 and where["walkable_ground"] > 0.6

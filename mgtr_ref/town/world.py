@@ -107,23 +107,25 @@ def ground_raster(net, features, margin: float = 40.0):
     shape = (int((y1 - y0 + 2 * margin) / CELL) + 1, int((x1 - x0 + 2 * margin) / CELL) + 1)
     ground = np.full(shape, LidarClass.OTHER_GROUND, np.uint8)
     edges = net.getEdges(withInternal=True)
-    for node in net.getNodes():  # junction surfaces first: their corners are walking areas
+    for node in net.getNodes():  # junction surfaces, then the lanes and crossings on them
         if len(node.getShape()) >= 3:
             _fill_polygon(ground, origin, np.asarray(node.getShape())[:, :2], LidarClass.ROAD)
-    for edge in edges:  # walkers' areas, then the roads over them
-        for lane in edge.getLanes():
-            shape_xy = np.asarray(lane.getShape())[:, :2]
-            if edge.getFunction() == "walkingarea":
-                _fill_polygon(ground, origin, shape_xy, LidarClass.WALKABLE)
-            elif lane.allows("pedestrian") and not drivable(lane):
-                kind = (LidarClass.WALKABLE if edge.getID().startswith("footpath")
-                        else LidarClass.SIDEWALK)                         # park paths vs sidewalks
-                _paint(ground, origin, shape_xy, lane.getWidth() / 2, kind)
     for edge in edges:
         for lane in edge.getLanes():
             if drivable(lane) or edge.getFunction() == "crossing":
                 _paint(ground, origin, np.asarray(lane.getShape())[:, :2], lane.getWidth() / 2,
                        LidarClass.ROAD)
+    for edge in edges:  # where walkers walk, last: sidewalks, footpaths, walking areas
+        for lane in edge.getLanes():
+            shape_xy = np.asarray(lane.getShape())[:, :2]
+            if edge.getFunction() == "walkingarea":  # SUMO's walkers stray up to ~1 m out of it
+                _fill_polygon(ground, origin, shape_xy, LidarClass.WALKABLE)
+                _paint(ground, origin, np.r_[shape_xy, shape_xy[:1]], 0.75, LidarClass.WALKABLE)
+            elif lane.allows("pedestrian") and not drivable(lane) and \
+                    edge.getFunction() != "crossing":
+                kind = (LidarClass.WALKABLE if edge.getID().startswith("footpath")
+                        else LidarClass.SIDEWALK)                         # park paths vs sidewalks
+                _paint(ground, origin, shape_xy, lane.getWidth() / 2, kind)
     for f in features:  # paint and kerbs on top
         if isinstance(f, RoadLine):
             _paint(ground, origin, f.polyline[::8], 0.12, LidarClass.LANE_MARKER)
