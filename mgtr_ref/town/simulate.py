@@ -39,7 +39,7 @@ GENERATOR_VERSION = "town-1"
 class SimulationConfig:
     """How many scenes per town, the traffic, the LiDAR and the map crop."""
 
-    scenes_per_town: int = 8
+    scenes_per_town: int = 16
     demand: DemandSpec = field(default_factory=DemandSpec)
     lidar: LidarSpec = field(default_factory=LidarSpec)
     map_radius: float = 100.0       # m around the self-driving car kept in the map
@@ -146,6 +146,8 @@ def add_command(sub) -> None:
     p.add_argument("--split", default="train", help="split name: train, val, test, samples")
     p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
     p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    p.add_argument("--scenes-per-town", type=int, default=SimulationConfig().scenes_per_town,
+                   help="scenes cut from each town (fewer: more towns)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(run=_run)
 
@@ -153,6 +155,7 @@ def add_command(sub) -> None:
 def _run(args) -> None:
     splits = LAPTOP_SPLITS if args.preset == "laptop" else {args.split: args.scenes}
     for split, count in splits.items():
-        manifest = simulate(args.out, count, args.seed, split, args.workers)
+        config = SimulationConfig(scenes_per_town=args.scenes_per_town)
+        manifest = simulate(args.out, count, args.seed, split, args.workers, config)
         print(f"{split}: {manifest['scenes']} scenes from {len(manifest['towns'])} towns in "
               f"{manifest['seconds']} s -> {args.out}")

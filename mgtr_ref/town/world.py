@@ -66,7 +66,12 @@ class World:
 def _paint(ground, origin, polyline: np.ndarray, half_width: float, label: int) -> None:
     """Set every cell within ``half_width`` of the polyline to ``label``, segment by segment."""
     pts = np.asarray(polyline, np.float64)[:, :2]
-    for a, b in zip(pts[:-1], pts[1:], strict=True):  # SUMO shapes have few, long segments
+    if len(pts) >= 2:  # pieces of at most 5 m keep each bounding box small (diagonal roads)
+        pieces = np.maximum(np.ceil(np.linalg.norm(np.diff(pts, axis=0), axis=1) / 5.0), 1)
+        pts = np.concatenate([np.linspace(a, b, int(n), endpoint=False)
+                              for a, b, n in zip(pts[:-1], pts[1:], pieces, strict=True)]
+                             + [pts[-1:]])
+    for a, b in zip(pts[:-1], pts[1:], strict=True):  # short segments
         lo = np.floor((np.minimum(a, b) - half_width - origin) / CELL).astype(int)
         hi = np.ceil((np.maximum(a, b) + half_width - origin) / CELL).astype(int)
         lo, hi = np.maximum(lo, 0), np.minimum(hi, [ground.shape[1], ground.shape[0]])
@@ -142,18 +147,21 @@ def _buildings(origin, ground, rng) -> list:
     """Buildings in the blocks: boxes at least 4 m from any road, sidewalk or path."""
     from scipy.ndimage import distance_transform_edt
 
-    free = distance_transform_edt(ground == LidarClass.OTHER_GROUND) * CELL   # m to non-verge
+    k = 5                                                                 # 1 m coarse cells
+    h, w = (ground.shape[0] // k) * k, (ground.shape[1] // k) * k
+    used = (ground[:h, :w] != LidarClass.OTHER_GROUND).reshape(h // k, k, w // k, k).any((1, 3))
+    free = distance_transform_edt(~used) * CELL * k                       # m to non-verge
     rows, cols = np.nonzero(free > 9.0)
-    out, taken = [], np.zeros(0, int)
-    for k in rng.permutation(len(rows))[:4000]:  # candidate sites, greedy without overlap
-        r, c = rows[k], cols[k]
-        room = free[r, c] - 4.0
-        if taken.size and (np.abs(taken - [r, c]).max(1) * CELL < 2 * room).any():
+    out, taken = [], np.zeros((0, 2))
+    for i in rng.permutation(len(rows))[:3000]:  # candidate sites, greedy without overlap
+        centre = np.array([(cols[i] + 0.5) * CELL * k, (rows[i] + 0.5) * CELL * k])
+        room = free[rows[i], cols[i]] - 4.0
+        if len(taken) and (np.abs(taken - centre).max(1) < 2 * room).any():
             continue
         size = rng.uniform(8, 2 * room, 2).clip(max=40)
-        out.append(_box(origin[0] + (c + 0.5) * CELL, origin[1] + (r + 0.5) * CELL, 0.0,
-                        size[0], size[1], rng.uniform(5, 25), 0.0, LidarClass.BUILDING))
-        taken = np.vstack([taken.reshape(-1, 2), [r, c]])
+        out.append(_box(origin[0] + centre[0], origin[1] + centre[1], 0.0, size[0], size[1],
+                        rng.uniform(5, 25), 0.0, LidarClass.BUILDING))
+        taken = np.vstack([taken, centre])
     return out
 
 
