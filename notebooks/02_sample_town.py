@@ -1,0 +1,188 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 2. The sample town: SUMO traffic and a simulated LiDAR, written as WOMD scenarios
+#
+# **Motivation.** MGTR's claim is that LiDAR shows context the HD map lacks, and that this
+# context changes where agents go (paper, Sec. I: "bushes, walls, construction zones,
+# amorphous regions missing from maps"). WOMD-LiDAR cannot be shipped or downloaded, so this
+# package makes its own scenes, in the WOMD format, from a real traffic simulator (Eclipse
+# SUMO), with a LiDAR that sees what the map does not: sidewalks, footpaths through parks,
+# buildings, trees and hedges, and the cones of a construction zone on a lane the map still
+# shows as open.
+#
+# **The pipeline** (`mgtr_ref.town`): a road network (`network`) → its WOMD map (`womd_map`)
+# → SUMO traffic at 10 Hz (`traffic`) → the 3-D world (`world`) → 9.1 s scenarios around a
+# self-driving car (`scenes`) with the sweep of a ray-cast roof LiDAR (`lidar`).
+# `mgtr-ref simulate --scenes N --seed S --out DIR` runs it all in parallel.
+
+# %%
+import tempfile
+from collections import Counter
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+
+# %% [markdown]
+# ## 1. A road network, and what its map shows
+# SUMO's `netgenerate` builds the roads (grid, radial or irregular; 1-4 lanes per direction;
+# 30-90 km/h) with sidewalks, crossings and bike lanes; `netconvert` adds traffic lights to some
+# junctions (the others are all-way stops) and footpaths across some blocks.
+
+# %%
+from mgtr_ref.scenario import Crosswalk, LaneCenter, RoadEdge, RoadLine, StopSign
+from mgtr_ref.town.network import TownSpec, build_network, load_network
+from mgtr_ref.town.womd_map import network_map
+
+work = tempfile.mkdtemp()
+spec = TownSpec("demo", layout="grid", size=3, lanes=2, bike_lanes=True, footpaths=2, seed=5)
+net = load_network(build_network(spec, work))
+features, signals, lane_ids = network_map(net, np.random.default_rng(0))
+print(Counter(type(f).__name__ for f in features))
+print("junctions:", Counter(n.getType() for n in net.getNodes()))
+
+# %%
+fig, ax = plt.subplots(figsize=(8, 8))
+for f in features:
+    if isinstance(f, LaneCenter):
+        ax.plot(*f.polyline[:, :2].T, color="#9e9e9e", lw=0.6)
+    elif isinstance(f, (RoadLine, RoadEdge)):
+        ax.plot(*f.polyline[:, :2].T, color="k" if isinstance(f, RoadEdge) else "#f9a825",
+                lw=0.8)
+    elif isinstance(f, Crosswalk):
+        ax.fill(*f.polygon[:, :2].T, color="#90caf9")
+    elif isinstance(f, StopSign):
+        ax.plot(*f.position[:2], "o", color="#c62828", ms=4)
+for edge in net.getEdges():  # what the map does NOT show: sidewalks and footpaths
+    for lane in edge.getLanes():
+        if lane.allows("pedestrian") and not lane.allows("passenger"):
+            shape = np.asarray(lane.getShape())
+            foot = edge.getID().startswith("footpath")
+            ax.plot(*shape[:, :2].T, color="#2e7d32" if foot else "#ff8f00",
+                    lw=2.5 if foot else 1.0, alpha=0.8)
+ax.set_aspect("equal")
+ax.set_title("WOMD map features (grey lanes, yellow lines, black kerbs, blue crosswalks)\n"
+             "and what the map leaves out: sidewalks (orange), footpaths (green)")
+plt.show()
+
+# %% [markdown]
+# ## 2. Traffic
+# Cars, trucks, buses, cyclists and pedestrians with random origins and destinations, routed
+# by SUMO; parked cars; one lane closed by a construction zone. SUMO reports a vehicle's front
+# bumper and a compass angle; we store box centres and headings as WOMD does.
+
+# %%
+from mgtr_ref.town.stats import red_light_entries, traffic_statistics
+from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
+
+net_path = f"{work}/demo.net.xml"
+log = simulate_traffic(net_path, net, DemandSpec(duration=40, warmup=30, seed=3))
+print("agents:", Counter(log.kinds), " closed lanes:", log.closed_lanes)
+print(f"{'kind':>7} {'speed p50':>10} {'p99':>6} {'max':>6} {'|acc| p99':>10} {'step max':>9}")
+for kind, row in traffic_statistics(log).items():
+    print(f"{kind:>7} {row['speed_p50']:>10.1f} {row['speed_p99']:>6.1f} "
+          f"{row['speed_max']:>6.1f} {row['accel_p99']:>10.1f} {row['step_max']:>9.2f}")
+print("junction entries at signals and against red:", red_light_entries(log, signals, features))
+
+# %% [markdown]
+# **Check.** No vehicle moves further in one step than its speed allows (no teleports), and
+# no vehicle enters a junction against a red light that has shown for 2 s.
+#
+# ## 3. The world the LiDAR sees, and one sweep
+
+# %%
+from mgtr_ref.scenario import LidarClass
+from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
+from mgtr_ref.town.world import build_world
+from mgtr_ref.viz import LIDAR_COLORS
+
+world = build_world(net, features, signals, log.closed_lanes, np.random.default_rng(0))
+print("static objects:", {LidarClass(k).name.lower(): v
+                          for k, v in sorted(Counter(world.boxes.labels.tolist()).items())})
+car = next(i for i, k in enumerate(log.kinds) if k == "car" and log.valid[i, 100])
+now = log.valid[:, 100]
+agents = agent_boxes(log.states[now, 100], log.object_types[now],
+                     skip=int(np.flatnonzero(now).tolist().index(car)))
+pose = log.states[car, 100]
+sweep = sense(world, agents, pose[:2], float(pose[6]), float(pose[5]), LidarSpec(),
+              np.random.default_rng(0))
+xyz = sweep.points_world()
+colors = np.array([LIDAR_COLORS[LidarClass(c)] for c in range(23)])
+fig, ax = plt.subplots(figsize=(8, 8))
+ax.scatter(xyz[:, 0], xyz[:, 1], s=0.4, c=colors[sweep.labels], lw=0)
+ax.plot(*pose[:2], "^", color="#6a1b9a", ms=10)
+ax.set_aspect("equal")
+ax.set_title(f"one sweep: {len(xyz)} points coloured by their Waymo class")
+plt.show()
+hist = Counter(LidarClass(int(c)).name.lower() for c in sweep.labels)
+print("points per class:", dict(hist.most_common()))
+
+# %% [markdown]
+# **Check: points lie on the surfaces they are labelled with.** Road points are at height 0,
+# sidewalk points at the 0.15 m of the raised sidewalk.
+
+# %%
+for cls in (LidarClass.ROAD, LidarClass.SIDEWALK):
+    z = xyz[sweep.labels == cls, 2]
+    print(f"{cls.name.lower():>9}: height {round(z.mean(), 3) + 0.0:.3f} ± {z.std():.3f} m "
+          f"over {len(z)} points")
+
+# %% [markdown]
+# ## 4. The included sample scenes
+# `data_samples/town/` holds 16 scenes from 4 towns, made by
+# `mgtr-ref simulate --scenes 16 --seed 7 --split samples --scenes-per-town 4 --out
+# data_samples/town` (its `manifest_samples.json` lists towns, counts and classes).
+
+# %%
+from mgtr_ref.io import read_scenarios
+from mgtr_ref.town.stats import scene_effects
+from mgtr_ref.viz import draw_scenario
+
+scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+predict = Counter(int(s.tracks.object_types[r.track_index]) for s in scenes
+                  for r in s.tracks_to_predict)
+print(len(scenes), "scenes; tracks to predict per type (1 vehicle, 2 pedestrian, 3 cyclist):",
+      dict(sorted(predict.items())))
+busiest = max(scenes, key=lambda s: (len(s.tracks_to_predict), len(s.tracks.ids)))
+fig, ax = plt.subplots(figsize=(9, 9))
+draw_scenario(busiest, ax)
+plt.show()
+
+# %% [markdown]
+# ## 5. The effect the ablation will measure
+# How often do pedestrians, in the 8 s to predict, walk on ground that the LiDAR sweep shows
+# as walkable (a LiDAR point of a sidewalk, footpath or plaza within 1 m) but that the map does
+# not show (outside every crosswalk)?
+
+# %%
+effects = [scene_effects(s) for s in scenes]
+total = sum(e["pedestrian_future_positions"] for e in effects)
+share = sum(e["on_visible_unmapped_walkable"] * e["pedestrian_future_positions"]
+            for e in effects) / total
+print(f"{share:.1%} of {total} future pedestrian positions")
+
+# %% [markdown]
+# ## Summary
+# * SUMO makes the roads and the traffic; we convert them to WOMD (map, tracks, signals).
+# * The world adds what maps lack; the LiDAR sees it with physical occlusion and true labels.
+# * Sidewalks, footpaths, buildings and vegetation exist only in the LiDAR, as in WOMD.
+#
+# ## Exercises
+# 1. Build a `spider` town with 4 lanes. How do the junction types change?
+# 2. Raise `DemandSpec.walkers_per_minute` to 60. Does the walkable-ground share change?
+# 3. Find the closed lane of section 2 on the map: what does a model see there without LiDAR?
