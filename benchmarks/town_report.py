@@ -19,8 +19,8 @@ import numpy as np
 
 from mgtr_ref.town.network import build_network, load_network, random_town
 from mgtr_ref.town.simulate import SimulationConfig, simulate, town_seeds
-from mgtr_ref.town.stats import (pedestrian_surfaces, red_light_entries, scene_effects,
-                                 traffic_statistics)
+from mgtr_ref.town.stats import (lane_changes, pedestrian_surfaces, red_light_entries,
+                                 scene_effects, traffic_statistics)
 from mgtr_ref.town.traffic import simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
@@ -63,14 +63,15 @@ def main() -> None:
                              seed=int(rng.integers(1 << 30)))
             log = simulate_traffic(path, net, demand)
             features, table, _ = network_map(net, rng)
-            world = build_world(net, features, table, log.closed_lanes, rng)
+            world = build_world(net, features, table, log.works, rng)
         print(f"\n{spec.name}: {spec.layout}, {spec.lanes} lane(s), {spec.speed:.1f} m/s, "
-              f"bike lanes {spec.bike_lanes}, closed lanes {log.closed_lanes}")
+              f"bike lanes {spec.bike_lanes}, works {log.works}")
         for kind, row in traffic_statistics(log).items():
             print(f"  {kind:>6}: " + ", ".join(f"{k} {v:.2f}" for k, v in row.items()))
         print("  walkers:", {k: round(v, 3) for k, v in pedestrian_surfaces(log, world,
                                                                           features).items()})
         print("  signals:", red_light_entries(log, table, features))
+        print("  lane changes:", {k: round(v, 3) for k, v in lane_changes(log).items()})
         print("  kinds:", dict(Counter(log.kinds)))
 
 

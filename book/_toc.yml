@@ -2,6 +2,7 @@ format: jb-book
 root: intro
 chapters:
   - file: notebooks/01_scenes
+  - file: notebooks/02_sample_town
   - file: notebooks/03_polylines
   - file: notebooks/04_multi_granular_map
   - file: notebooks/05_lidar_voxel_pooling

@@ -87,21 +87,25 @@ plt.show()
 # bumper and a compass angle; we store box centres and headings as WOMD does.
 
 # %%
-from mgtr_ref.town.stats import red_light_entries, traffic_statistics
+from mgtr_ref.town.stats import lane_changes, red_light_entries, traffic_statistics
 from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 
 net_path = f"{work}/demo.net.xml"
 log = simulate_traffic(net_path, net, DemandSpec(duration=40, warmup=30, seed=3))
-print("agents:", Counter(log.kinds), " closed lanes:", log.closed_lanes)
+print("agents:", Counter(log.kinds), " construction zones (lane, start, end):",
+      [(lane, round(a, 1), round(b, 1)) for lane, a, b in log.works])
 print(f"{'kind':>7} {'speed p50':>10} {'p99':>6} {'max':>6} {'|acc| p99':>10} {'step max':>9}")
 for kind, row in traffic_statistics(log).items():
     print(f"{kind:>7} {row['speed_p50']:>10.1f} {row['speed_p99']:>6.1f} "
           f"{row['speed_max']:>6.1f} {row['accel_p99']:>10.1f} {row['step_max']:>9.2f}")
 print("junction entries at signals and against red:", red_light_entries(log, signals, features))
+print("lane changes per passage, roads with works vs other multi-lane roads:",
+      {k: round(v, 2) for k, v in lane_changes(log).items()})
 
 # %% [markdown]
 # **Check.** No vehicle moves further in one step than its speed allows (no teleports), and
-# no vehicle enters a junction against a red light that has shown for 2 s.
+# hardly any enters a junction against a red light that has shown for 2 s. On a road with a
+# construction zone, vehicles change lanes to get around it (the map still shows the lane).
 #
 # ## 3. The world the LiDAR sees, and one sweep
 
@@ -111,7 +115,7 @@ from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
 from mgtr_ref.town.world import build_world
 from mgtr_ref.viz import LIDAR_COLORS
 
-world = build_world(net, features, signals, log.closed_lanes, np.random.default_rng(0))
+world = build_world(net, features, signals, log.works, np.random.default_rng(0))
 print("static objects:", {LidarClass(k).name.lower(): v
                           for k, v in sorted(Counter(world.boxes.labels.tolist()).items())})
 car = next(i for i, k in enumerate(log.kinds) if k == "car" and log.valid[i, 100])

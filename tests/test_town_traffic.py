@@ -64,13 +64,17 @@ def test_scenes_look_like_womd(town, tmp_path):
         for r in scene.tracks_to_predict:
             assert scene.tracks.valid[r.track_index, [10, 90]].all()
             assert r.track_index != scene.sdc_track_index
-        target_types |= {int(scene.tracks.object_types[r.track_index])
-                         for r in scene.tracks_to_predict}
+        chosen = {int(scene.tracks.object_types[r.track_index]) for r in scene.tracks_to_predict}
+        eligible = scene.tracks.valid[:, 10] & scene.tracks.valid[:, 90]
+        eligible[scene.sdc_track_index] = False
+        present = {int(t) for t in scene.tracks.object_types[eligible]}
+        assert chosen == present & {1, 2, 3} or len(chosen) == 8     # balanced over types
+        target_types |= chosen
         sdc = scene.tracks.states[scene.sdc_track_index, :, :2]
         far = np.linalg.norm(scene.tracks.states[..., :2] - sdc[None], axis=-1) > 80.0 + 1e-6
         assert not (scene.tracks.valid & far).any()                      # 80 m neighbourhood
         assert scene.signals.num_steps == 91 and len(scene.signals.step) > 0
-    assert {ObjectType.VEHICLE, ObjectType.PEDESTRIAN} <= target_types
+    assert ObjectType.VEHICLE in target_types
     write_scenarios(tmp_path / "s.tfrecord", scenes)
     assert all(scenarios_equal(a, b) for a, b in zip(read_scenarios(tmp_path / "s.tfrecord"),
                                                      scenes, strict=True))
@@ -139,3 +143,17 @@ def test_lidar_ground_under_walkers_is_walkable(town):
     world = World(origin, ground, Boxes(np.zeros((0, 7)), np.zeros(0, np.uint8)))
     where = pedestrian_surfaces(log, world, features)
     assert where["elsewhere"] < 0.03 and where["walkable_ground"] > 0.6
+
+
+def test_traffic_merges_around_construction_zones(town):
+    _, net, log = town
+    (lane_id, start, end), = log.works
+    shape = np.asarray(net.getLane(lane_id).getShape())[:, :2]
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(shape, axis=0), axis=1))]
+    s = np.linspace(start + 2, end - 2, 20)
+    stretch = np.stack([np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])], 1)
+    vehicle = np.array([k in ("car", "truck", "bus") for k in log.kinds])
+    xy = log.states[vehicle][log.valid[vehicle]][:, :2]
+    d = np.linalg.norm(xy[:, None] - stretch[None], axis=-1).min(1)
+    assert (d > 1.0).all()                              # nobody drives through the works
+    assert not any(a.startswith("works") for a in log.agent_ids)   # the blocker is not an agent

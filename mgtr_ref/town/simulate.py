@@ -32,7 +32,7 @@ from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
 
-GENERATOR_VERSION = "town-1"
+GENERATOR_VERSION = "town-2"
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
         demand = replace(config.demand, duration=duration, seed=int(rng.integers(1 << 30)))
         log = simulate_traffic(path, net, demand)
         features, table, _ = network_map(net, rng)
-        world = build_world(net, features, table, log.closed_lanes, rng)
+        world = build_world(net, features, table, log.works, rng)
     scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
                              map_radius=config.map_radius)
     for scene in scenes:  # the current step's sweep

@@ -5,6 +5,7 @@ headings follow motion. ``pedestrian_surfaces(log, world, features)``: where wal
 ``scene_effects(scene)``: on one scenario, the share of pedestrians' future positions on
 ground that LiDAR shows as walkable (sidewalks, footpaths, plazas) but the map does not.
 ``red_light_entries(log, table, features)``: vehicles entering a junction against a red.
+``lane_changes(log)``: lane changes per passage on roads with works, and elsewhere.
 
 Deviations from the paper: none (data checks).
 """
@@ -111,3 +112,26 @@ def red_light_entries(log: TrafficLog, table, features) -> dict:
             violations += int((first & long_red[None, : first.shape[1]]).sum())
     return {"junction_entries_at_signals": entries,
             "entries_against_red": violations}
+
+
+def lane_changes(log: TrafficLog) -> dict:
+    """Lane changes per vehicle passage on roads with a lane closed by works, and elsewhere
+    (multi-lane roads only; a change is a new SUMO lane index on the same road)."""
+    works = {lane.rsplit("_", 1)[0] for lane in log.closed_lanes}
+    m = np.array([k in ("car", "truck", "bus") and a not in log.parked
+                  for k, a in zip(log.kinds, log.agent_ids, strict=True)])
+    road, lane = log.road_index[m], log.lane_index[m]
+    same = (road[:, 1:] == road[:, :-1]) & (road[:, 1:] >= 0)
+    change = same & (lane[:, 1:] != lane[:, :-1])                         # (A, S-1)
+    entered = (road[:, 1:] != road[:, :-1]) & (road[:, 1:] >= 0)          # new passages
+    on_works = np.isin(road[:, 1:], [log.roads.index(r) for r in works if r in log.roads])
+    used = {}
+    for r, ln in zip(road[road >= 0], lane[road >= 0], strict=True):  # lanes vehicles use
+        used.setdefault(int(r), set()).add(int(ln))
+    multi = np.isin(road[:, 1:], [r for r, lanes in used.items() if len(lanes) >= 2])
+    out = {}
+    for name, where in (("works", on_works), ("elsewhere", ~on_works & multi)):
+        passages = int((entered & where).sum())
+        out[f"passages_{name}"] = passages
+        out[f"changes_per_passage_{name}"] = float((change & where).sum() / max(passages, 1))
+    return out

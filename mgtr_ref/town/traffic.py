@@ -3,8 +3,10 @@
 ``simulate_traffic(net_path, net, demand)`` runs SUMO in process (``libsumo``) at 0.1 s steps.
 The demand is made in process too, seeded: every agent gets a random origin and destination
 among the roads (or sidewalks) its class may use, and SUMO's router finds its route. Parked
-cars wait at the kerb for the whole run. A *construction zone* closes one lane of a multi-lane
-road to all traffic, so that vehicles merge away from it; the map will still show the lane.
+cars wait at the kerb for the whole run. A *construction zone* blocks a 25 m stretch of one lane
+of a multi-lane road (SUMO sees a standing vehicle there, which nobody records or sees), so
+that traffic slows and merges around it; the map still shows the lane, and the world puts cones
+and barriers on the stretch.
 
 The result is a ``TrafficLog``: every agent's state at every step in the world frame (box
 centre, size, heading counter-clockwise from +x, velocity), and every traffic light's state
@@ -60,7 +62,11 @@ class TrafficLog:
     valid: np.ndarray            # (A, S) bool
     signals: dict[str, list[str]] = field(default_factory=dict)  # tls -> (S,) state strings
     closed_lanes: list[str] = field(default_factory=list)        # SUMO lane ids under works
+    works: list[tuple[str, float, float]] = field(default_factory=list)  # (lane, start, end) m
     parked: list[str] = field(default_factory=list)              # ids of parked cars
+    roads: list[str] = field(default_factory=list)               # SUMO edge ids (R,)
+    road_index: np.ndarray | None = None  # (A, S) int32 index into roads, -1 off-road/invalid
+    lane_index: np.ndarray | None = None  # (A, S) int32 SUMO lane index (0 = rightmost), -1
 
 
 def _edges_for(net, vclass: str) -> list[str]:
@@ -141,18 +147,30 @@ def _parked_cars(ls, net, count: int, rng) -> list[str]:
     return parked
 
 
-def _close_lanes(ls, net, count: int, rng) -> list[str]:
-    """Construction zones: one car lane of a multi-lane road, closed to all traffic."""
+WORKS_LENGTH = 25.0  # m of lane blocked by a construction zone
+
+
+def _works_zones(ls, net, count: int, rng) -> list[tuple[str, float, float]]:
+    """Construction zones: a standing, unrecorded 25 m 'vehicle' on one car lane of a
+    multi-lane road; returns (lane id, start, end) of each blocked stretch."""
     candidates = [e for e in (net.getEdge(i) for i in _edges_for(net, "passenger"))
                   if sum(lane.allows("passenger") for lane in e.getLanes()) >= 2
-                  and e.getLength() >= 60]
-    closed = []
-    for k in rng.permutation(len(candidates))[:count]:
-        car_lanes = [lane for lane in candidates[k].getLanes() if lane.allows("passenger")]
+                  and e.getLength() >= 80]
+    ls.vehicletype.copy("DEFAULT_VEHTYPE", "works")
+    ls.vehicletype.setLength("works", WORKS_LENGTH)
+    zones = []
+    for i, k in enumerate(rng.permutation(len(candidates))[:count]):
+        edge = candidates[k]
+        car_lanes = [lane for lane in edge.getLanes() if lane.allows("passenger")]
         lane = car_lanes[int(rng.integers(len(car_lanes)))]
-        ls.lane.setAllowed(lane.getID(), ["authority"])     # no ordinary traffic any more
-        closed.append(lane.getID())
-    return closed
+        end = float(rng.uniform(0.5, 0.8) * edge.getLength())
+        ls.route.add(f"r_works{i}", [edge.getID()])
+        ls.vehicle.add(f"works{i}", f"r_works{i}", typeID="works", depart="0",
+                       departLane=str(lane.getIndex()), departPos=str(end), departSpeed="0")
+        ls.vehicle.setStop(f"works{i}", edge.getID(), pos=end, laneIndex=lane.getIndex(),
+                           duration=1e6)
+        zones.append((lane.getID(), end - WORKS_LENGTH, end))
+    return zones
 
 
 def _box_state(position, angle_deg: float, speed: float, size) -> list[float]:
@@ -170,13 +188,16 @@ def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
     """Append the state of every vehicle and person at this step."""
     for domain in (ls.vehicle, ls.person):
         for agent in domain.getIDList():
+            if agent.startswith("works"):  # construction zones are not agents
+                continue
             if agent not in sizes:
                 kind = domain.getTypeID(agent)
                 sizes[agent] = (kind, (domain.getLength(agent), domain.getWidth(agent),
                                        domain.getHeight(agent)))
             state = _box_state(domain.getPosition3D(agent), domain.getAngle(agent),
                                domain.getSpeed(agent), sizes[agent][1])
-            log.setdefault(agent, []).append((step, state))
+            lane = domain.getLaneIndex(agent) if domain is ls.vehicle else -1
+            log.setdefault(agent, []).append((step, state, domain.getRoadID(agent), lane))
 
 
 def smooth_headings(states: np.ndarray, window: int = 5) -> np.ndarray:
@@ -228,13 +249,19 @@ def repair_walker(states: np.ndarray, max_step: float = 0.25) -> np.ndarray:
     return out
 
 
-def _to_log(records: dict, sizes: dict, steps: int, signals, closed, parked) -> TrafficLog:
+def _to_log(records: dict, sizes: dict, steps: int, signals, works, parked) -> TrafficLog:
     ids = sorted(records)
     states = np.zeros((len(ids), steps, 9))
     valid = np.zeros((len(ids), steps), bool)
+    roads = sorted({r[2] for rows in records.values() for r in rows if not r[2].startswith(":")})
+    road_of = {r: i for i, r in enumerate(roads)}
+    road_index = np.full((len(ids), steps), -1, np.int32)
+    lane_index = np.full((len(ids), steps), -1, np.int32)
     for a, agent in enumerate(ids):  # one track each
-        index = np.array([s for s, _ in records[agent]])
-        track = np.array([v for _, v in records[agent]])
+        index = np.array([r[0] for r in records[agent]])
+        track = np.array([r[1] for r in records[agent]])
+        road_index[a, index] = [road_of.get(r[2], -1) for r in records[agent]]
+        lane_index[a, index] = [max(r[3], -1) for r in records[agent]]  # SUMO: -2**30 off-lane
         track = repair_walker(track) if sizes[agent][0] == "walker" else smooth_headings(track)
         states[a, index] = track
         valid[a, index] = True
@@ -242,7 +269,9 @@ def _to_log(records: dict, sizes: dict, steps: int, signals, closed, parked) -> 
     types = np.array([AGENT_KINDS[k][1] if k in AGENT_KINDS else ObjectType.OTHER for k in kinds])
     return TrafficLog(times=np.arange(steps) * STEP, agent_ids=ids, kinds=kinds,
                       object_types=types.astype(np.int32), states=states, valid=valid,
-                      signals=signals, closed_lanes=closed, parked=parked)
+                      signals=signals, closed_lanes=[w[0] for w in works], works=works,
+                      parked=parked, roads=roads,
+                      road_index=road_index, lane_index=lane_index)
 
 
 def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
@@ -256,7 +285,7 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
               "--ignore-route-errors", "true", "--lanechange.duration", "3"])
     try:
         _add_types(ls)
-        closed = _close_lanes(ls, net, demand.construction_zones, rng)
+        works = _works_zones(ls, net, demand.construction_zones, rng)
         parked = _parked_cars(ls, net, demand.parked_cars, rng)
         _schedule(ls, net, demand, rng)
         warm, steps = round(demand.warmup / STEP), round(demand.duration / STEP)
@@ -271,4 +300,4 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
                     signals[t].append(ls.trafficlight.getRedYellowGreenState(t))
     finally:
         ls.close()
-    return _to_log(records, sizes, steps, signals, closed, parked)
+    return _to_log(records, sizes, steps, signals, works, parked)

@@ -9,7 +9,7 @@ zones"):
   kerbs are raised by 0.15 m);
 * **static boxes**: buildings in the blocks between roads, trees (trunk and crown), hedges
   along some sidewalks, poles with signs at junction corners, traffic lights at signalised
-  stop lines, and traffic cones along every lane closed by a construction zone.
+  stop lines, and cones and barriers on every construction zone's blocked stretch.
 
 Agents are added per scene (``lidar``). Everything is seeded.
 
@@ -165,8 +165,8 @@ def _buildings(origin, ground, rng) -> list:
     return out
 
 
-def _roadside(net, world_ground, origin, rng, closed_lanes) -> list:
-    """Trees and hedges beside sidewalks; cones and barriers along closed lanes."""
+def _roadside(net, world_ground, origin, rng, works) -> list:
+    """Trees and hedges beside sidewalks; cones and barriers on construction zones."""
     from mgtr_ref.town.womd_map import drivable
 
     out = []
@@ -190,23 +190,23 @@ def _roadside(net, world_ground, origin, rng, closed_lanes) -> list:
                                         LidarClass.TREE_TRUNK))
                         out.append(_box(p[0], p[1], 2.6, 3.5, 3.5, 3.0, 0.0,
                                         LidarClass.VEGETATION))
-            if lane.getID() in closed_lanes:
-                out += _works(lane)
+    for lane_id, start, end in works:
+        out += _works(net.getLane(lane_id), start, end)
     return out
 
 
-def _works(lane) -> list:
-    """Cones every 3 m along a closed lane (but its first and last 5 %), barriers at the ends."""
+def _works(lane, start: float, end: float) -> list:
+    """Cones every 2.5 m along a blocked stretch of a lane, barriers across it at both ends."""
     shape = np.asarray(lane.getShape())[:, :2]
     seg = np.linalg.norm(np.diff(shape, axis=0), axis=1)
     arc = np.r_[0, np.cumsum(seg)]
     out = []
-    for s in np.arange(arc[-1] * 0.05, arc[-1] * 0.95, 3.0):
+    for s in np.arange(max(start, 0.0), end, 2.5):
         x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
         out.append(_box(x, y, 0.0, 0.4, 0.4, 0.7, 0.0, LidarClass.CONSTRUCTION_CONE))
     d = shape[-1] - shape[0]
     heading = float(np.arctan2(d[1], d[0]))
-    for s in (arc[-1] * 0.05 - 1.0, arc[-1] * 0.95 + 1.0):
+    for s in (max(start, 0.0), end):
         x, y = np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])
         out.append(_box(x, y, 0.0, 0.4, lane.getWidth() * 0.9, 1.0, heading,
                         LidarClass.CONSTRUCTION_CONE))
@@ -228,10 +228,11 @@ def _street_furniture(features, signals) -> list:
     return out
 
 
-def build_world(net, features, signals, closed_lanes, rng) -> World:
-    """The town's ground raster and static boxes (module docstring)."""
+def build_world(net, features, signals, works, rng) -> World:
+    """The town's ground raster and static boxes (module docstring); ``works``: the
+    (lane id, start, end) stretches of ``TrafficLog.works``."""
     origin, ground = ground_raster(net, features)
-    rows = (_buildings(origin, ground, rng) + _roadside(net, ground, origin, rng, closed_lanes)
+    rows = (_buildings(origin, ground, rng) + _roadside(net, ground, origin, rng, works)
             + _street_furniture(features, signals))
     params = np.array([r[:7] for r in rows], np.float64).reshape(-1, 7)
     labels = np.array([r[7] for r in rows], np.uint8)
