@@ -91,7 +91,7 @@ from mgtr_ref.town.stats import lane_changes, red_light_entries, traffic_statist
 from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 
 net_path = f"{work}/demo.net.xml"
-log = simulate_traffic(net_path, net, DemandSpec(duration=40, warmup=30, seed=3))
+log = simulate_traffic(net_path, net, DemandSpec(duration=90, warmup=30, seed=3))
 print("agents:", Counter(log.kinds), " construction zones (lane, start, end):",
       [(lane, round(a, 1), round(b, 1)) for lane, a, b in log.works])
 print(f"{'kind':>7} {'speed p50':>10} {'p99':>6} {'max':>6} {'|acc| p99':>10} {'step max':>9}")

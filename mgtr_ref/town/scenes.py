@@ -128,8 +128,11 @@ def hash_id(name: str) -> int:
 
 
 def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rng,
-                    count: int, map_radius: float = 150.0) -> list[Scenario]:
-    """Up to ``count`` scenarios from non-overlapping windows, one random SDC each."""
+                    count: int, map_radius: float = 150.0,
+                    works_xy: np.ndarray | None = None) -> list[Scenario]:
+    """Up to ``count`` scenarios from non-overlapping windows, one random SDC each; every
+    other window prefers an SDC within 60 m of a construction zone (``works_xy`` (Z, 2)), so
+    that the works its LiDAR sees appear in the data."""
     scenes = []
     for w, start in enumerate(range(0, len(log.times) - STEPS + 1, STEPS)):
         if len(scenes) >= count:
@@ -137,6 +140,10 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
         options = candidate_sdcs(log, start)
         if len(options) == 0:
             continue
+        if works_xy is not None and len(works_xy) and w % 2 == 0:
+            now = log.states[options, start + CURRENT, :2]                # (n, 2)
+            near = np.linalg.norm(now[:, None] - works_xy[None], axis=-1).min(1) < 60.0
+            options = options[near] if near.any() else options
         sdc = int(options[rng.integers(len(options))])
         scenes.append(cut_scenario(log, features, table, start, sdc, f"{town}_{w:03d}", rng,
                                    map_radius=map_radius))

@@ -7,7 +7,9 @@ processes; every town's seed comes from the master seed (``numpy.random.SeedSequ
 output depends on the seed only, never on the number of workers.
 
 The output directory gets ``<split>.tfrecord-00000-of-000NN`` shards and ``manifest.json``
-(counts per agent type, map feature counts, LiDAR points per class, towns, seed, version).
+(counts per agent type, map feature counts, LiDAR points per class, towns, seed, version). A
+town SUMO cannot simulate is skipped, named with its error on stderr and in the manifest
+(``skipped_towns``), and the next town takes its place: the scene count is always met.
 
 Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviations.md``).
 """
@@ -58,8 +60,10 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
         log = simulate_traffic(path, net, demand)
         features, table, _ = network_map(net, rng)
         world = build_world(net, features, table, log.works, rng)
+        works_xy = np.array([_lane_point(net.getLane(lane), (a + b) / 2)
+                             for lane, a, b in log.works]).reshape(-1, 2)
     scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
-                             map_radius=config.map_radius)
+                             map_radius=config.map_radius, works_xy=works_xy)
     for scene in scenes:  # the current step's sweep
         t = scene.tracks
         now = t.valid[:, CURRENT]
@@ -71,9 +75,20 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
     return asdict(spec), scenes
 
 
+def _lane_point(lane, position: float) -> np.ndarray:
+    """World xy of a position (m from its start) along a SUMO lane."""
+    shape = np.asarray(lane.getShape())[:, :2]
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(shape, axis=0), axis=1))]
+    return np.array([np.interp(position, arc, shape[:, 0]), np.interp(position, arc, shape[:, 1])])
+
+
 def _town_job(args):
+    """One town in a worker; a failure comes back as text (SUMO's errors do not pickle)."""
     index, seed, config = args
-    return index, *town_scenes(index, seed, config)
+    try:
+        return (index, *town_scenes(index, seed, config), None)
+    except Exception as exc:  # noqa: BLE001 (libsumo raises its own kinds)
+        return index, {"name": f"town{index:04d}", "seed": seed}, [], f"{type(exc).__name__}: {exc}"
 
 
 def town_seeds(seed: int, split: str, towns: int) -> list[int]:
@@ -107,14 +122,18 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     config = config or SimulationConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    start, towns, collected = time.perf_counter(), [], []
+    start, towns, collected, skipped = time.perf_counter(), [], [], []
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         batch = max(workers, 1)
         for lo in range(0, len(seeds), batch):  # towns in order, a batch at a time
             jobs = [(i, seeds[i], config) for i in range(lo, min(lo + batch, len(seeds)))]
-            for _, spec, town in sorted(pool.map(_town_job, jobs), key=lambda r: r[0]):
+            for _, spec, town, error in sorted(pool.map(_town_job, jobs), key=lambda r: r[0]):
+                if error:  # listed in the manifest, and said on stderr
+                    skipped.append({**spec, "error": error})
+                    tqdm.write(f"{spec['name']}: skipped: {error}")
+                    continue
                 take = town[: scenes - len(collected)]
                 collected += take
                 towns.append({**spec, "scenes": len(take)})
@@ -128,6 +147,7 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
         write_scenarios(out / f"{split}.tfrecord-{k:05d}-of-{shards:05d}", part)
     manifest = {"split": split, "scenes": len(collected), "seed": seed,
                 "generator_version": GENERATOR_VERSION, "towns": towns,
+                "skipped_towns": skipped,
                 "seconds": round(time.perf_counter() - start, 1),
                 "config": asdict(config), **_manifest_counts(collected)}
     (out / f"manifest_{split}.json").write_text(json.dumps(manifest, indent=1) + "\n")

@@ -44,9 +44,9 @@ class DemandSpec:
     trucks_per_minute: float = 2.0
     buses_per_minute: float = 1.0
     bikes_per_minute: float = 12.0
-    walkers_per_minute: float = 20.0
+    walkers_per_minute: float = 30.0
     parked_cars: int = 10
-    construction_zones: int = 1
+    construction_zones: int = 3
     seed: int = 0
 
 
