@@ -10,7 +10,8 @@ from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 
 DEMAND = DemandSpec(duration=40.0, warmup=30.0, cars_per_minute=40, bikes_per_minute=10,
-                    walkers_per_minute=30, buses_per_minute=3, trucks_per_minute=3, seed=2)
+                    walkers_per_minute=30, buses_per_minute=3, trucks_per_minute=3,
+                    construction_zones=1, seed=2)
 
 
 @pytest.fixture(scope="module")
