@@ -100,3 +100,17 @@ def test_footpaths_cross_blocks_but_are_not_in_the_map(grid):
         nearest = min(np.linalg.norm(f.polyline[:, :2] - mid, axis=1).min()
                       for f in features if isinstance(f, (LaneCenter, RoadLine)))
         assert nearest > 5.0
+
+
+def test_some_roads_are_curved(tmp_path):
+    spec = TownSpec("curvy", layout="grid", size=4, lanes=2, curved_fraction=0.5, seed=2)
+    net = load_network(build_network(spec, tmp_path))
+    bent = 0
+    for edge in net.getEdges():
+        shape = np.asarray(edge.getShape())[:, :2]
+        if edge.getFunction() == "" and len(shape) > 2:
+            chord = shape[-1] - shape[0]
+            rel = shape - shape[0]
+            offset = np.abs(chord[0] * rel[:, 1] - chord[1] * rel[:, 0]) / np.linalg.norm(chord)
+            bent += offset.max() > 3.0                                   # metres off straight
+    assert bent >= 4

@@ -48,6 +48,7 @@ class TownSpec:
                                   # are all-way stops
     bike_lanes: bool = False      # add bike lanes
     footpaths: int = 3            # pedestrian paths across blocks (parks): not in the map
+    curved_fraction: float = 0.3  # share of long two-way roads bent into a curve
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -81,12 +82,45 @@ def _crosses(a: np.ndarray, b: np.ndarray, segments: np.ndarray) -> bool:
     return bool(((t > 0.02) & (t < 0.98) & (u > 0.02) & (u < 0.98)).any())
 
 
-def footpath_edges(net, count: int, rng) -> list[tuple[str, str]]:
+def curved_shapes(net, fraction: float, rng) -> dict[str, list]:
+    """New shapes for a share of the two-way roads of 80 m or more: a smooth bend whose bulge
+    is 5-12 % of the road's length, the same curve (reversed) for both directions."""
+    shapes = {}
+    for edge in sorted((e for e in net.getEdges() if e.getFunction() == ""),
+                       key=lambda e: e.getID()):
+        back = [r for r in edge.getToNode().getOutgoing() if r.getToNode() == edge.getFromNode()]
+        if (edge.getID() in shapes or not back or back[0].getID() in shapes
+                or rng.random() >= fraction):
+            continue
+        a = np.array(edge.getFromNode().getCoord()[:2])
+        b = np.array(edge.getToNode().getCoord()[:2])
+        length = float(np.hypot(*(b - a)))
+        if length < 80:
+            continue
+        normal = np.array([-(b - a)[1], (b - a)[0]]) / length
+        t = np.linspace(0, 1, 9)
+        bulge = rng.uniform(0.05, 0.12) * length * rng.choice([-1, 1])
+        points = a + t[:, None] * (b - a) + (np.sin(np.pi * t) * bulge)[:, None] * normal
+        shapes[edge.getID()] = points.tolist()
+        shapes[back[0].getID()] = points[::-1].tolist()
+    return shapes
+
+
+def _write_curves(shapes: dict, path: Path) -> None:
+    rows = [f'    <edge id="{edge}" shape="{" ".join(f"{x:.2f},{y:.2f}" for x, y in pts)}"/>'
+            for edge, pts in shapes.items()]
+    path.write_text("<edges>\n" + "\n".join(rows) + "\n</edges>\n")
+
+
+def footpath_edges(net, count: int, rng, shapes: dict | None = None) -> list[tuple[str, str]]:
     """Pairs of junctions to join by a straight footpath through a block: 60-250 m apart, not
-    joined by a road, and crossing no road on the way (a path through a park or a plaza)."""
+    joined by a road, and crossing no road on the way (a path through a park or a plaza).
+    ``shapes``: road shapes that replace the network's (curved roads)."""
     roads = [e for e in net.getEdges() if e.getFunction() == ""]
-    segments = np.array([seg for e in roads for seg in zip(e.getShape()[:-1], e.getShape()[1:],
-                                                           strict=True)], np.float64)
+    shapes = shapes or {}
+    segments = np.array([seg for e in roads for seg in
+                         zip(shapes.get(e.getID(), e.getShape())[:-1],
+                             shapes.get(e.getID(), e.getShape())[1:], strict=True)], np.float64)
     nodes = sorted((n for n in net.getNodes() if n.getType() != "dead_end"),
                    key=lambda n: n.getID())
     joined = {frozenset((e.getFromNode().getID(), e.getToNode().getID())) for e in roads}
@@ -124,8 +158,9 @@ def build_network(spec: TownSpec, directory) -> Path:
 
     Two passes: ``netgenerate`` builds the roads with all-way-stop junctions, sidewalks,
     crossings and bike lanes; ``netconvert`` then puts traffic lights on a seeded random share
-    (``signal_fraction``) of the junctions where three or more roads meet, and adds
-    ``footpaths`` pedestrian-only paths across blocks (``footpath_edges``)."""
+    (``signal_fraction``) of the junctions where three or more roads meet, bends a share of
+    the roads (``curved_shapes``) and adds ``footpaths`` pedestrian-only paths across blocks
+    (``footpath_edges``)."""
     directory = Path(directory)
     draft, out = directory / f"{spec.name}.draft.net.xml", directory / f"{spec.name}.net.xml"
     args = [sumo_binary("netgenerate"), *_layout_args(spec),
@@ -151,11 +186,17 @@ def build_network(spec: TownSpec, directory) -> Path:
     args = [sumo_binary("netconvert"), "-s", str(draft), "--crossings.guess", "true",
             "--crossings.guess.speed-threshold", "40", "--junctions.corner-detail", "5",
             "--no-turnarounds", "true", "-o", str(out)]
-    pairs = footpath_edges(net, spec.footpaths, rng)
+    curves = curved_shapes(net, spec.curved_fraction, rng)
+    pairs = footpath_edges(net, spec.footpaths, rng, curves)
+    extra = []
+    if curves:
+        extra.append(directory / f"{spec.name}.curves.edg.xml")
+        _write_curves(curves, extra[-1])
     if pairs:
-        extra = directory / f"{spec.name}.footpaths.edg.xml"
-        _write_footpaths(pairs, extra)
-        args += ["-e", str(extra)]
+        extra.append(directory / f"{spec.name}.footpaths.edg.xml")
+        _write_footpaths(pairs, extra[-1])
+    if extra:
+        args += ["-e", ",".join(str(p) for p in extra)]
     if signals:
         args += ["--tls.set", ",".join(signals)]
     _run(spec, args, out)
