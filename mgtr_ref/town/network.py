@@ -153,16 +153,8 @@ def _run(spec: TownSpec, args: list[str], out: Path) -> None:
                            f"{done.stderr.strip()[-500:]}")
 
 
-def build_network(spec: TownSpec, directory) -> Path:
-    """Make ``directory/<name>.net.xml`` (module docstring).
-
-    Two passes: ``netgenerate`` builds the roads with all-way-stop junctions, sidewalks,
-    crossings and bike lanes; ``netconvert`` then puts traffic lights on a seeded random share
-    (``signal_fraction``) of the junctions where three or more roads meet, bends a share of
-    the roads (``curved_shapes``) and adds ``footpaths`` pedestrian-only paths across blocks
-    (``footpath_edges``)."""
-    directory = Path(directory)
-    draft, out = directory / f"{spec.name}.draft.net.xml", directory / f"{spec.name}.net.xml"
+def _draft_args(spec: TownSpec, draft: Path) -> list[str]:
+    """The ``netgenerate`` command of the first pass."""
     args = [sumo_binary("netgenerate"), *_layout_args(spec),
             "--default.lanenumber", str(spec.lanes), "--default.speed", str(spec.speed),
             "--default.junctions.type", "allway_stop",
@@ -176,7 +168,20 @@ def build_network(spec: TownSpec, directory) -> Path:
     if spec.bike_lanes:
         args += ["--bikelanes.guess", "true", "--bikelanes.guess.max-speed", "40",
                  "--bikelanes.guess.min-speed", "0"]
-    _run(spec, args, draft)
+    return args
+
+
+def build_network(spec: TownSpec, directory) -> Path:
+    """Make ``directory/<name>.net.xml`` (module docstring).
+
+    Two passes: ``netgenerate`` builds the roads with all-way-stop junctions, sidewalks,
+    crossings and bike lanes; ``netconvert`` then puts traffic lights on a seeded random share
+    (``signal_fraction``) of the junctions where three or more roads meet, bends a share of
+    the roads (``curved_shapes``) and adds ``footpaths`` pedestrian-only paths across blocks
+    (``footpath_edges``)."""
+    directory = Path(directory)
+    draft, out = directory / f"{spec.name}.draft.net.xml", directory / f"{spec.name}.net.xml"
+    _run(spec, _draft_args(spec, draft), draft)
     net = load_network(draft)
     junctions = sorted(n.getID() for n in net.getNodes()
                        if len({e.getID() for e in n.getIncoming() + n.getOutgoing()
