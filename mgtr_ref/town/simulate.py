@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from collections import Counter
+from collections import Counter, deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
@@ -126,20 +126,25 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        batch = max(workers, 1)
-        for lo in range(0, len(seeds), batch):  # towns in order, a batch at a time
-            jobs = [(i, seeds[i], config) for i in range(lo, min(lo + batch, len(seeds)))]
-            for _, spec, town, error in sorted(pool.map(_town_job, jobs), key=lambda r: r[0]):
-                if error:  # listed in the manifest, and said on stderr
-                    skipped.append({**spec, "error": error})
-                    tqdm.write(f"{spec['name']}: skipped: {error}")
-                    continue
-                take = town[: scenes - len(collected)]
-                collected += take
-                towns.append({**spec, "scenes": len(take)})
-                bar.update(len(take))
-            if len(collected) >= scenes:
-                break
+        ahead = 2 * max(workers, 1)      # towns in flight, so that no worker waits for another
+        pending = deque(pool.submit(_town_job, (i, seeds[i], config))
+                        for i in range(min(ahead, len(seeds))))
+        submitted = len(pending)
+        while pending and len(collected) < scenes:  # results in town order: deterministic
+            _, spec, town, error = pending.popleft().result()
+            if submitted < len(seeds):
+                pending.append(pool.submit(_town_job, (submitted, seeds[submitted], config)))
+                submitted += 1
+            if error:  # listed in the manifest, and said on stderr
+                skipped.append({**spec, "error": error})
+                tqdm.write(f"{spec['name']}: skipped: {error}")
+                continue
+            take = town[: scenes - len(collected)]
+            collected += take
+            towns.append({**spec, "scenes": len(take)})
+            bar.update(len(take))
+        for future in pending:  # towns not needed any more
+            future.cancel()
     bar.close()
     shards = max(1, -(-len(collected) // config.scenes_per_shard))
     for k in range(shards):  # fixed-size shards

@@ -174,15 +174,16 @@ def _works_zones(ls, net, count: int, rng) -> list[tuple[str, float, float]]:
     return zones
 
 
-def _box_state(position, angle_deg: float, speed: float, size) -> list[float]:
-    """SUMO front-bumper position and compass angle -> our 9 state values (box centre)."""
-    heading = np.deg2rad(90.0 - angle_deg)
+def box_states(raw: np.ndarray, size) -> np.ndarray:
+    """(S, 5) SUMO front-bumper x, y, z, compass angle (deg), speed -> (S, 9) our states."""
+    heading = np.deg2rad(90.0 - raw[:, 3])
     heading = (heading + np.pi) % (2 * np.pi) - np.pi
     c, s = np.cos(heading), np.sin(heading)
     length, width, height = size
-    x, y, z = position
-    return [x - c * length / 2, y - s * length / 2, z + height / 2, length, width, height,
-            heading, speed * c, speed * s]
+    ones = np.ones(len(raw))
+    return np.stack([raw[:, 0] - c * length / 2, raw[:, 1] - s * length / 2,
+                     raw[:, 2] + height / 2, length * ones, width * ones, height * ones,
+                     heading, raw[:, 4] * c, raw[:, 4] * s], 1)
 
 
 def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
@@ -195,25 +196,26 @@ def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
                 kind = domain.getTypeID(agent)
                 sizes[agent] = (kind, (domain.getLength(agent), domain.getWidth(agent),
                                        domain.getHeight(agent)))
-            state = _box_state(domain.getPosition3D(agent), domain.getAngle(agent),
-                               domain.getSpeed(agent), sizes[agent][1])
             lane = domain.getLaneIndex(agent) if domain is ls.vehicle else -1
-            log.setdefault(agent, []).append((step, state, domain.getRoadID(agent), lane))
+            log.setdefault(agent, []).append((step, *domain.getPosition3D(agent),
+                                              domain.getAngle(agent), domain.getSpeed(agent),
+                                              domain.getRoadID(agent), lane))
 
 
 def _to_log(records: dict, sizes: dict, steps: int, signals, works, parked) -> TrafficLog:
     ids = sorted(records)
     states = np.zeros((len(ids), steps, 9))
     valid = np.zeros((len(ids), steps), bool)
-    roads = sorted({r[2] for rows in records.values() for r in rows if not r[2].startswith(":")})
+    roads = sorted({r[6] for rows in records.values() for r in rows if not r[6].startswith(":")})
     road_of = {r: i for i, r in enumerate(roads)}
     road_index = np.full((len(ids), steps), -1, np.int32)
     lane_index = np.full((len(ids), steps), -1, np.int32)
     for a, agent in enumerate(ids):  # one track each
-        index = np.array([r[0] for r in records[agent]])
-        track = np.array([r[1] for r in records[agent]])
-        road_index[a, index] = [road_of.get(r[2], -1) for r in records[agent]]
-        lane_index[a, index] = [max(r[3], -1) for r in records[agent]]  # SUMO: -2**30 off-lane
+        rows = records[agent]  # (step, x, y, z, angle, speed, road, lane) per step
+        index = np.array([r[0] for r in rows])
+        track = box_states(np.array([r[1:6] for r in rows], np.float64), sizes[agent][1])
+        road_index[a, index] = [road_of.get(r[6], -1) for r in rows]
+        lane_index[a, index] = [max(r[7], -1) for r in rows]  # SUMO: -2**30 when off-lane
         track = repair_walker(track) if sizes[agent][0] == "walker" else smooth_headings(track)
         states[a, index] = track
         valid[a, index] = True

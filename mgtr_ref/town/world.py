@@ -77,9 +77,8 @@ def _paint(ground, origin, polyline: np.ndarray, half_width: float, label: int) 
         lo, hi = np.maximum(lo, 0), np.minimum(hi, [ground.shape[1], ground.shape[0]])
         if (hi <= lo).any():
             continue
-        xs = origin[0] + (np.arange(lo[0], hi[0]) + 0.5) * CELL
-        ys = origin[1] + (np.arange(lo[1], hi[1]) + 0.5) * CELL
-        cx, cy = np.meshgrid(xs, ys)                                      # (h, w) cell centres
+        cx = origin[0] + (np.arange(lo[0], hi[0]) + 0.5)[None, :] * CELL  # (1, w) cell centres
+        cy = origin[1] + (np.arange(lo[1], hi[1]) + 0.5)[:, None] * CELL  # (h, 1)
         ab = b - a
         t = np.clip(((cx - a[0]) * ab[0] + (cy - a[1]) * ab[1]) / max(ab @ ab, 1e-9), 0, 1)
         dist = np.hypot(cx - a[0] - t * ab[0], cy - a[1] - t * ab[1])
