@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mgtr_ref.inputs.sample import SampleCache, collate
+from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
 from mgtr_ref.io import iter_scenarios
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
@@ -117,8 +117,6 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
 def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16) -> Predictions:
     """6 world-frame trajectories per agent to predict of every scenario, with probabilities."""
     cfg = model.config.inputs
-    from mgtr_ref.inputs.sample import scene_samples
-
     samples = [s for scenario in scenarios for s in scene_samples(scenario, cfg)]
     device = next(model.parameters()).device
     parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))

@@ -52,7 +52,6 @@ class LidarVoxels:
     features: np.ndarray     # (L, 57) float32
     granularity: np.ndarray  # (L,) int64 index into InputConfig.lidar_pool_factors
     positions: np.ndarray    # (L, 3) float64 world-frame voxel centres (token positions)
-    sensor_to_world: np.ndarray  # (4, 4)
 
     def in_frame(self, frame: AgentFrame, keep: np.ndarray) -> np.ndarray:
         """(L', 57) features of voxels ``keep`` with their centre in a target agent's frame."""
@@ -141,11 +140,10 @@ def lidar_voxels(sweep: LidarSweep, config: InputConfig) -> LidarVoxels:
              else np.zeros((0, NUM_VOXEL_FEATURES), np.float32))
     centre = feats[:, CENTRE_SLICE].astype(np.float64)
     world = centre @ sweep.sensor_to_world[:3, :3].T + sweep.sensor_to_world[:3, 3]
-    return LidarVoxels(features=feats, granularity=np.concatenate(grans), positions=world,
-                       sensor_to_world=sweep.sensor_to_world)
+    return LidarVoxels(features=feats, granularity=np.concatenate(grans), positions=world)
 
 
 def empty_voxels() -> LidarVoxels:
     """No LiDAR (a scene without a sweep): zero tokens, so the model sees only masks."""
     return LidarVoxels(np.zeros((0, NUM_VOXEL_FEATURES), np.float32), np.zeros(0, np.int64),
-                       np.zeros((0, 3)), np.eye(4))
+                       np.zeros((0, 3)))

@@ -58,10 +58,6 @@ class MetricsInputs:
     object_id: np.ndarray               # (B, A) int64
     scenario_id: np.ndarray             # (B,) str
 
-    def to_npz(self, path) -> None:
-        """Write the arrays in the oracle's ``.npz`` layout."""
-        np.savez_compressed(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
-
 
 def _fail(source: str, name: str, message: str):
     raise MetricsInputError(f"{source}: {name}: {message}")

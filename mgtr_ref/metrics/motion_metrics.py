@@ -159,8 +159,9 @@ def _map_samples(groups, match, measured, bucket, type_index, soft: bool):
 def prediction_matches(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE):
     """Groups, and which scored prediction matches at each measurement step (spec 4).
 
-    Returns ``(groups, match, measured)``: ``match`` (G, K', 3) bool by prediction index,
-    ``measured`` (G, 3) bool, all members valid at the step (else the step is not scored)."""
+    Returns ``(groups, match, measured, states, valid)``: ``match`` (G, K', 3) bool by
+    prediction index, ``measured`` (G, 3) bool, all members valid at the step (else the step is
+    not scored), and the members' 2 Hz ground truth, states (G, N, 16, 7), valid (G, N, 16)."""
     groups = flatten_groups(inputs, config)
     states, valid = _member_ground_truth(inputs, groups, config)           # (G, N, 16, .)
     # Current speed, in float32, whatever the current state's validity (spec 4, step 3).
@@ -169,7 +170,7 @@ def prediction_matches(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE)
     speed = np.hypot(now[..., 5], now[..., 6])                             # (G, N) float32
     match = _matches(groups.trajectory, states, _speed_scale(speed, config), groups.member,
                      config)                                               # (G, K', 3)
-    return groups, match, valid[..., list(config.measurement_steps)].all(1)
+    return groups, match, valid[..., list(config.measurement_steps)].all(1), states, valid
 
 
 def _mean_by_type(samples: np.ndarray, type_index: np.ndarray) -> np.ndarray:
@@ -199,8 +200,7 @@ def compute_motion_metrics(inputs: MetricsInputs, config: MetricsConfig = CHALLE
     Returns:
         ``MotionMetrics`` with (3 types, 3 horizons) float32 values, -1 for absent types.
     """
-    groups, match, measured = prediction_matches(inputs, config)          # (G, K', 3), (G, 3)
-    states, valid = _member_ground_truth(inputs, groups, config)           # (G, N, 16, .)
+    groups, match, measured, states, valid = prediction_matches(inputs, config)  # (G, K', 3)
     steps = list(config.measurement_steps)
     dist = np.hypot(*np.moveaxis(groups.trajectory - states[:, None, ..., :2], -1, 0))
     min_ade, min_fde = _displacement_metrics(dist, valid, groups.member, steps)  # (G, 3)

@@ -16,9 +16,6 @@ import numpy as np
 from mgtr_ref.metrics.config import (CHALLENGE, METRICS, OFFICIAL_METRICS, REPORTED_TYPES,
                                      MetricsConfig, breakdown_names)
 
-_LOWER_IS_BETTER = {"minADE", "minFDE", "MissRate", "OverlapRate"}
-
-
 @dataclass(frozen=True)
 class MotionMetrics:
     """Evaluator output: ``values[metric]`` (3 types, 3 horizons), ``num_groups`` (3,) per type."""
@@ -74,7 +71,3 @@ class MotionMetrics:
                  else self.values[metric][type_index, horizon_index])
         return f"{value:>12.4f}"
 
-
-def better(metric: str, a: float, b: float) -> bool:
-    """True if value ``a`` is better than ``b`` for ``metric`` (mAP up, errors down)."""
-    return a < b if metric in _LOWER_IS_BETTER else a > b

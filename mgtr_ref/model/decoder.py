@@ -34,6 +34,7 @@ import torch
 from torch import nn
 
 from mgtr_ref.model.encoder import EncoderOutput
+from mgtr_ref.model.local_attention import gather_tokens
 from mgtr_ref.model.polyline_encoder import mlp
 from mgtr_ref.model.positional_encoding import sine_encoding
 
@@ -64,13 +65,6 @@ class DecoderOutput:
     logits: list[torch.Tensor]       # (B, K) classification logits
     trajectories: list[torch.Tensor]  # (B, K, T, 7) GMM parameters, agent frame
     query_positions: list[torch.Tensor]  # (B, K, 2) query position each layer started from
-
-
-def gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """(B, N, C) tokens, (B, K, S) indices -> (B, K, S, C)."""
-    b, k, s = index.shape
-    flat = index.reshape(b, k * s, 1).expand(-1, -1, x.shape[-1])
-    return torch.gather(x, 1, flat).reshape(b, k, s, x.shape[-1])
 
 
 def nearest_to_points(token_xy, token_mask, points, count: int):
@@ -106,8 +100,8 @@ class DecoderLayer(nn.Module):
         b, k, s = index.shape
         c = query.shape[-1]
         q = self.cross_q(query).view(b, k, self.h, 1, self.dh)
-        kk = gather_rows(self.cross_k(context), index)                      # (B, K, S, C)
-        v = gather_rows(self.cross_v(context), index)
+        kk = gather_tokens(self.cross_k(context), index)                      # (B, K, S, C)
+        v = gather_tokens(self.cross_v(context), index)
         kk = kk.view(b, k, s, self.h, self.dh).transpose(2, 3)              # (B, K, h, S, dh)
         v = v.view(b, k, s, self.h, self.dh).transpose(2, 3)
         scores = (q @ kk.transpose(-1, -2)) / self.dh ** 0.5                # (B, K, h, 1, S)
