@@ -158,3 +158,34 @@ def test_traffic_merges_around_construction_zones(town):
     d = np.linalg.norm(xy[:, None] - stretch[None], axis=-1).min(1)
     assert (d > 1.0).all()                              # nobody drives through the works
     assert not any(a.startswith("works") for a in log.agent_ids)   # the blocker is not an agent
+
+
+def test_recorded_variables_are_tracis():
+    import libsumo
+
+    from mgtr_ref.town import traffic
+
+    for name in ("VAR_POSITION3D", "VAR_ANGLE", "VAR_SPEED", "VAR_ROAD_ID", "VAR_LANE_INDEX"):
+        assert getattr(traffic, name) == getattr(libsumo.constants, name), name
+
+
+def test_shards_are_written_as_they_fill(tmp_path):
+    from mgtr_ref.town.simulate import _ShardWriter
+
+    scene = read_scenarios("data_samples/handmade_intersection.tfrecord")[0]
+    writer = _ShardWriter(tmp_path, "val", total=5, size=2)
+    writer.add([scene] * 3)      # one full shard on disk, one scene waiting
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["val.tfrecord-00000-of-00003"]
+    writer.add([scene] * 2)      # the last scene completes the split: everything is written
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == [f"val.tfrecord-0000{k}-of-00003" for k in range(3)]
+    assert [len(read_scenarios(tmp_path / n)) for n in names] == [2, 2, 1]
+    assert writer.written == 5
+    assert writer.counts["tracks_per_type"] == {
+        k: 5 * v for k, v in _types(scene).items()}
+
+
+def _types(scene) -> dict:
+    from collections import Counter
+
+    return dict(Counter(ObjectType(int(t)).name for t in scene.tracks.object_types))

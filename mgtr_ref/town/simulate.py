@@ -98,7 +98,12 @@ def town_seeds(seed: int, split: str, towns: int) -> list[int]:
     return [int(c.generate_state(1)[0]) for c in children]
 
 
-def _manifest_counts(scenes: list[Scenario]) -> dict:
+_COUNT_KEYS = ("tracks_per_type", "tracks_to_predict_per_type", "map_features",
+               "lidar_points_per_class")
+
+
+def _tally(scenes: list[Scenario]) -> dict[str, Counter]:
+    """The manifest's counts (``_COUNT_KEYS``) over some scenes."""
     tracks, targets, features, points = Counter(), Counter(), Counter(), Counter()
     for s in scenes:
         tracks.update(ObjectType(int(t)).name for t in s.tracks.object_types)
@@ -108,29 +113,32 @@ def _manifest_counts(scenes: list[Scenario]) -> dict:
         if s.lidar is not None:
             points.update({LidarClass(int(k)).name: int(v) for k, v in
                            zip(*np.unique(s.lidar.labels, return_counts=True), strict=True)})
-    return {"tracks_per_type": dict(tracks), "tracks_to_predict_per_type": dict(targets),
-            "map_features": dict(features), "lidar_points_per_class": dict(points)}
+    return dict(zip(_COUNT_KEYS, (tracks, targets, features, points), strict=True))
 
 
 def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int = 1,
              config: SimulationConfig | None = None, progress: bool = True) -> dict:
-    """Write ``scenes`` scenarios of fresh towns to ``out_dir``; returns the manifest."""
-    from tqdm import tqdm
+    """Write ``scenes`` scenarios of fresh towns to ``out_dir``; returns the manifest.
 
-    from mgtr_ref.io import write_scenarios
+    Shards are written as soon as they are full, so memory holds one shard and the towns in
+    flight, never the whole split. The manifest is written last: a directory without
+    ``manifest_<split>.json`` holds an unfinished run.
+    """
+    from tqdm import tqdm
 
     config = config or SimulationConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    start, towns, collected, skipped = time.perf_counter(), [], [], []
+    start, towns, skipped = time.perf_counter(), [], []
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
+    shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         ahead = 2 * max(workers, 1)      # towns in flight, so that no worker waits for another
         pending = deque(pool.submit(_town_job, (i, seeds[i], config))
                         for i in range(min(ahead, len(seeds))))
         submitted = len(pending)
-        while pending and len(collected) < scenes:  # results in town order: deterministic
+        while pending and shards.written < scenes:  # results in town order: deterministic
             _, spec, town, error = pending.popleft().result()
             if submitted < len(seeds):
                 pending.append(pool.submit(_town_job, (submitted, seeds[submitted], config)))
@@ -139,24 +147,53 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
                 skipped.append({**spec, "error": error})
                 tqdm.write(f"{spec['name']}: skipped: {error}")
                 continue
-            take = town[: scenes - len(collected)]
-            collected += take
+            take = town[: scenes - shards.written]
+            shards.add(take)
             towns.append({**spec, "scenes": len(take)})
             bar.update(len(take))
         for future in pending:  # towns not needed any more
             future.cancel()
     bar.close()
-    shards = max(1, -(-len(collected) // config.scenes_per_shard))
-    for k in range(shards):  # fixed-size shards
-        part = collected[k * config.scenes_per_shard:(k + 1) * config.scenes_per_shard]
-        write_scenarios(out / f"{split}.tfrecord-{k:05d}-of-{shards:05d}", part)
-    manifest = {"split": split, "scenes": len(collected), "seed": seed,
+    if shards.written < scenes:
+        raise RuntimeError(f"simulate {split}: only {shards.written} of {scenes} scenes after "
+                           f"{len(seeds)} towns ({len(skipped)} failed, first: "
+                           f"{skipped[0]['error'] if skipped else 'none'}); no manifest "
+                           f"written in {out}")
+    manifest = {"split": split, "scenes": shards.written, "seed": seed,
                 "generator_version": GENERATOR_VERSION, "towns": towns,
                 "skipped_towns": skipped,
                 "seconds": round(time.perf_counter() - start, 1),
-                "config": asdict(config), **_manifest_counts(collected)}
+                "config": asdict(config), **shards.counts}
     (out / f"manifest_{split}.json").write_text(json.dumps(manifest, indent=1) + "\n")
     return manifest
+
+
+class _ShardWriter:
+    """Fixed-size shards ``<split>.tfrecord-KKKKK-of-NNNNN`` of ``total`` scenes, each written
+    as soon as it is full, and the manifest's counts of everything written."""
+
+    def __init__(self, out: Path, split: str, total: int, size: int):
+        self.out, self.split, self.total, self.size = out, split, total, size
+        self.shards = max(1, -(-total // size))
+        self.buffer: list[Scenario] = []
+        self.written, self.index = 0, 0
+        self.tallies = {key: Counter() for key in _COUNT_KEYS}
+
+    def add(self, scenes: list[Scenario]) -> None:
+        from mgtr_ref.io import write_scenarios
+
+        for key, tally in _tally(scenes).items():
+            self.tallies[key].update(tally)
+        self.buffer += scenes
+        self.written += len(scenes)
+        while len(self.buffer) >= self.size or (self.buffer and self.written >= self.total):
+            name = f"{self.split}.tfrecord-{self.index:05d}-of-{self.shards:05d}"
+            write_scenarios(self.out / name, self.buffer[:self.size])
+            self.buffer, self.index = self.buffer[self.size:], self.index + 1
+
+    @property
+    def counts(self) -> dict:
+        return {key: dict(tally) for key, tally in self.tallies.items()}
 
 
 # The laptop preset: splits for the ablation; validation and test towns never train.

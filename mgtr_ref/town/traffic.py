@@ -186,20 +186,33 @@ def box_states(raw: np.ndarray, size) -> np.ndarray:
                      heading, raw[:, 4] * c, raw[:, 4] * s], 1)
 
 
+# What SUMO reports of each agent at each step, through one subscription per agent (one call
+# per step for all agents instead of six per agent): front-bumper position, compass angle,
+# speed, road and lane index. TraCI's variable ids, as in ``libsumo.constants.VAR_*``.
+VAR_POSITION3D, VAR_ANGLE, VAR_SPEED, VAR_ROAD_ID, VAR_LANE_INDEX = 0x39, 0x43, 0x40, 0x50, 0x52
+_VARIABLES = (VAR_POSITION3D, VAR_ANGLE, VAR_SPEED, VAR_ROAD_ID, VAR_LANE_INDEX)
+
+
+def _subscribe_departed(ls) -> None:
+    """Subscribe every agent that entered the network at this step (construction zones
+    are not agents and stay unrecorded)."""
+    for agent in ls.simulation.getDepartedIDList():
+        if not agent.startswith("works"):
+            ls.vehicle.subscribe(agent, _VARIABLES)
+    for agent in ls.simulation.getDepartedPersonIDList():
+        ls.person.subscribe(agent, _VARIABLES[:4])
+
+
 def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
     """Append the state of every vehicle and person at this step."""
-    for domain in (ls.vehicle, ls.person):
-        for agent in domain.getIDList():
-            if agent.startswith("works"):  # construction zones are not agents
-                continue
+    for domain, lanes in ((ls.vehicle, True), (ls.person, False)):
+        for agent, v in domain.getAllSubscriptionResults().items():
             if agent not in sizes:
-                kind = domain.getTypeID(agent)
-                sizes[agent] = (kind, (domain.getLength(agent), domain.getWidth(agent),
-                                       domain.getHeight(agent)))
-            lane = domain.getLaneIndex(agent) if domain is ls.vehicle else -1
-            log.setdefault(agent, []).append((step, *domain.getPosition3D(agent),
-                                              domain.getAngle(agent), domain.getSpeed(agent),
-                                              domain.getRoadID(agent), lane))
+                sizes[agent] = (domain.getTypeID(agent), (domain.getLength(agent),
+                                domain.getWidth(agent), domain.getHeight(agent)))
+            log.setdefault(agent, []).append((step, *v[VAR_POSITION3D], v[VAR_ANGLE],
+                                              v[VAR_SPEED], v[VAR_ROAD_ID],
+                                              v[VAR_LANE_INDEX] if lanes else -1))
 
 
 def _to_log(records: dict, sizes: dict, steps: int, signals, works, parked) -> TrafficLog:
@@ -248,6 +261,7 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
         signals: dict[str, list[str]] = {t: [] for t in lights}
         for step in range(warm + steps):  # 10 Hz
             ls.simulationStep()
+            _subscribe_departed(ls)
             if step >= warm:
                 _record_step(ls, records, step - warm, sizes)
                 for t in lights:
