@@ -80,15 +80,26 @@ def candidate_sdcs(log: TrafficLog, start: int) -> np.ndarray:
     return np.flatnonzero(present & car & (speed > 2.0))
 
 
-def _crop_map(features, centre: np.ndarray, radius: float) -> list:
-    return [f for f in features if (np.linalg.norm(feature_points(f)[:, :2] - centre, axis=1)
-                                    <= radius).any()]
+class MapIndex:
+    """A town's map features with all their points in one array, to crop scenes quickly."""
+
+    def __init__(self, features: list):
+        self.features = features
+        points = [feature_points(f)[:, :2] for f in features]
+        self.points = np.concatenate(points) if points else np.zeros((0, 2))
+        self.owner = np.repeat(np.arange(len(features)), [len(p) for p in points])
+
+    def crop(self, centre: np.ndarray, radius: float) -> list:
+        """The features with a point within ``radius`` of ``centre``, in their order."""
+        near = np.linalg.norm(self.points - centre, axis=1) <= radius
+        return [self.features[k] for k in np.unique(self.owner[near])]
 
 
-def cut_scenario(log: TrafficLog, features, table: SignalTable, start: int, sdc: int,
-                 scenario_id: str, rng, radius: float = 80.0,
+def cut_scenario(log: TrafficLog, features: list | MapIndex, table: SignalTable, start: int,
+                 sdc: int, scenario_id: str, rng, radius: float = 80.0,
                  map_radius: float = 150.0) -> Scenario:
-    """One WOMD scenario of the window ``start .. start + 90`` around agent ``sdc``."""
+    """One WOMD scenario of the window ``start .. start + 90`` around agent ``sdc``; the map
+    is cropped from ``features`` (a list, or a ``MapIndex`` of it when cutting many)."""
     window = slice(start, start + STEPS)
     states, exists = log.states[:, window], log.valid[:, window]          # (A, 91, .)
     near = np.linalg.norm(states[..., :2] - states[sdc, :, None, :2].transpose(1, 0, 2),
@@ -105,7 +116,8 @@ def cut_scenario(log: TrafficLog, features, table: SignalTable, start: int, sdc:
     targets = choose_targets(types, score, rng)
     ids = np.array([hash_id(log.agent_ids[k]) for k in keep], np.int32)
     centre = states[sdc_index, CURRENT, :2]
-    features = _crop_map(features, centre, map_radius)
+    index = features if isinstance(features, MapIndex) else MapIndex(features)
+    features = index.crop(centre, map_radius)
     interesting = sorted(targets, key=lambda a: -score[a])[:2]
     return Scenario(
         scenario_id=scenario_id, timestamps_seconds=np.arange(STEPS) * 0.1,
@@ -133,7 +145,7 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
     """Up to ``count`` scenarios from non-overlapping windows, one random SDC each; every
     other window prefers an SDC within 60 m of a construction zone (``works_xy`` (Z, 2)), so
     that the works its LiDAR sees appear in the data."""
-    scenes = []
+    scenes, index = [], MapIndex(features)
     for w, start in enumerate(range(0, len(log.times) - STEPS + 1, STEPS)):
         if len(scenes) >= count:
             break
@@ -145,6 +157,6 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
             near = np.linalg.norm(now[:, None] - works_xy[None], axis=-1).min(1) < 60.0
             options = options[near] if near.any() else options
         sdc = int(options[rng.integers(len(options))])
-        scenes.append(cut_scenario(log, features, table, start, sdc, f"{town}_{w:03d}", rng,
+        scenes.append(cut_scenario(log, index, table, start, sdc, f"{town}_{w:03d}", rng,
                                    map_radius=map_radius))
     return scenes

@@ -134,15 +134,18 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        ahead = 2 * max(workers, 1)      # towns in flight, so that no worker waits for another
-        pending = deque(pool.submit(_town_job, (i, seeds[i], config))
-                        for i in range(min(ahead, len(seeds))))
-        submitted = len(pending)
-        while pending and shards.written < scenes:  # results in town order: deterministic
-            _, spec, town, error = pending.popleft().result()
-            if submitted < len(seeds):
+        # Towns in flight: 2 per worker (so that no worker waits for another), and never more
+        # than the scenes still missing need, so that no worker simulates a town for nothing.
+        pending: deque = deque()
+        submitted = 0
+        while shards.written < scenes:  # results in town order: deterministic
+            while (submitted < len(seeds) and len(pending) < 2 * max(workers, 1)
+                   and shards.written + len(pending) * config.scenes_per_town < scenes):
                 pending.append(pool.submit(_town_job, (submitted, seeds[submitted], config)))
                 submitted += 1
+            if not pending:
+                break
+            _, spec, town, error = pending.popleft().result()
             if error:  # listed in the manifest, and said on stderr
                 skipped.append({**spec, "error": error})
                 tqdm.write(f"{spec['name']}: skipped: {error}")
@@ -151,7 +154,7 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
             shards.add(take)
             towns.append({**spec, "scenes": len(take)})
             bar.update(len(take))
-        for future in pending:  # towns not needed any more
+        for future in pending:  # towns not needed after all (another came back short)
             future.cancel()
     bar.close()
     if shards.written < scenes:

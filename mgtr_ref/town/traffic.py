@@ -203,35 +203,46 @@ def _subscribe_departed(ls) -> None:
         ls.person.subscribe(agent, _VARIABLES[:4])
 
 
-def _record_step(ls, log: dict, step: int, sizes: dict) -> None:
-    """Append the state of every vehicle and person at this step."""
+def _record_step(ls, rows: list, step: int, sizes: dict) -> None:
+    """Append a row (agent, step, x, y, z, angle, speed, road, lane) for every vehicle and
+    person at this step; note each new agent's kind and size."""
     for domain, lanes in ((ls.vehicle, True), (ls.person, False)):
         for agent, v in domain.getAllSubscriptionResults().items():
             if agent not in sizes:
                 sizes[agent] = (domain.getTypeID(agent), (domain.getLength(agent),
                                 domain.getWidth(agent), domain.getHeight(agent)))
-            log.setdefault(agent, []).append((step, *v[VAR_POSITION3D], v[VAR_ANGLE],
-                                              v[VAR_SPEED], v[VAR_ROAD_ID],
-                                              v[VAR_LANE_INDEX] if lanes else -1))
+            rows.append((agent, step, *v[VAR_POSITION3D], v[VAR_ANGLE], v[VAR_SPEED],
+                         v[VAR_ROAD_ID], v[VAR_LANE_INDEX] if lanes else -1))
 
 
-def _to_log(records: dict, sizes: dict, steps: int, signals, works, parked) -> TrafficLog:
-    ids = sorted(records)
+def _to_log(rows: list, sizes: dict, steps: int, signals, works, parked) -> TrafficLog:
+    """The recorded rows as (A, S) arrays, one cleaned track per agent (agents sorted by id)."""
+    ids = sorted(sizes)
     states = np.zeros((len(ids), steps, 9))
     valid = np.zeros((len(ids), steps), bool)
-    roads = sorted({r[6] for rows in records.values() for r in rows if not r[6].startswith(":")})
-    road_of = {r: i for i, r in enumerate(roads)}
     road_index = np.full((len(ids), steps), -1, np.int32)
     lane_index = np.full((len(ids), steps), -1, np.int32)
-    for a, agent in enumerate(ids):  # one track each
-        rows = records[agent]  # (step, x, y, z, angle, speed, road, lane) per step
-        index = np.array([r[0] for r in rows])
-        track = box_states(np.array([r[1:6] for r in rows], np.float64), sizes[agent][1])
-        road_index[a, index] = [road_of.get(r[6], -1) for r in rows]
-        lane_index[a, index] = [max(r[7], -1) for r in rows]  # SUMO: -2**30 when off-lane
-        track = repair_walker(track) if sizes[agent][0] == "walker" else smooth_headings(track)
-        states[a, index] = track
-        valid[a, index] = True
+    if rows:
+        agent_col, step_col, *raw_cols, road_col, lane_col = zip(*rows, strict=True)
+        index_of = {agent: a for a, agent in enumerate(ids)}
+        agent = np.array([index_of[k] for k in agent_col])
+        step = np.array(step_col)
+        raw = np.array(raw_cols, np.float64).T                   # (R, 5) x, y, z, angle, speed
+        roads = sorted(r for r in set(road_col) if not r.startswith(":"))
+        road_of = {r: i for i, r in enumerate(roads)}
+        road_index[agent, step] = [road_of.get(r, -1) for r in road_col]
+        lane_index[agent, step] = np.maximum(lane_col, -1)      # SUMO: -2**30 when off-lane
+        order = np.lexsort((step, agent))                        # each agent's steps in order
+        starts = np.r_[0, np.flatnonzero(np.diff(agent[order])) + 1, len(order)]
+        for lo, hi in zip(starts[:-1], starts[1:], strict=True):  # one track each
+            a, these = agent[order[lo]], order[lo:hi]
+            kind, size = sizes[ids[a]]
+            track = box_states(raw[these], size)
+            track = repair_walker(track) if kind == "walker" else smooth_headings(track)
+            states[a, step[these]] = track
+            valid[a, step[these]] = True
+    else:
+        roads = []
     kinds = [sizes[a][0] for a in ids]
     types = np.array([AGENT_KINDS[k][1] if k in AGENT_KINDS else ObjectType.OTHER for k in kinds])
     return TrafficLog(times=np.arange(steps) * STEP, agent_ids=ids, kinds=kinds,
@@ -256,16 +267,16 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
         parked = _parked_cars(ls, net, demand.parked_cars, rng)
         _schedule(ls, net, demand, rng)
         warm, steps = round(demand.warmup / STEP), round(demand.duration / STEP)
-        records, sizes = {}, {}
+        rows, sizes = [], {}
         lights = sorted(ls.trafficlight.getIDList())
         signals: dict[str, list[str]] = {t: [] for t in lights}
         for step in range(warm + steps):  # 10 Hz
             ls.simulationStep()
             _subscribe_departed(ls)
             if step >= warm:
-                _record_step(ls, records, step - warm, sizes)
+                _record_step(ls, rows, step - warm, sizes)
                 for t in lights:
                     signals[t].append(ls.trafficlight.getRedYellowGreenState(t))
     finally:
         ls.close()
-    return _to_log(records, sizes, steps, signals, works, parked)
+    return _to_log(rows, sizes, steps, signals, works, parked)

@@ -71,18 +71,30 @@ def _paint(ground, origin, polyline: np.ndarray, half_width: float, label: int) 
         pts = np.concatenate([np.linspace(a, b, int(n), endpoint=False)
                               for a, b, n in zip(pts[:-1], pts[1:], pieces, strict=True)]
                              + [pts[-1:]])
-    for a, b in zip(pts[:-1], pts[1:], strict=True):  # short segments
-        lo = np.floor((np.minimum(a, b) - half_width - origin) / CELL).astype(int)
-        hi = np.ceil((np.maximum(a, b) + half_width - origin) / CELL).astype(int)
-        lo, hi = np.maximum(lo, 0), np.minimum(hi, [ground.shape[1], ground.shape[0]])
-        if (hi <= lo).any():
-            continue
-        cx = origin[0] + (np.arange(lo[0], hi[0]) + 0.5)[None, :] * CELL  # (1, w) cell centres
-        cy = origin[1] + (np.arange(lo[1], hi[1]) + 0.5)[:, None] * CELL  # (h, 1)
-        ab = b - a
-        t = np.clip(((cx - a[0]) * ab[0] + (cy - a[1]) * ab[1]) / max(ab @ ab, 1e-9), 0, 1)
-        dist = np.hypot(cx - a[0] - t * ab[0], cy - a[1] - t * ab[1])
-        ground[lo[1]:hi[1], lo[0]:hi[0]][dist <= half_width] = label
+    if len(pts) < 2:
+        return
+    a, b = pts[:-1], pts[1:]                                              # (K, 2) short segments
+    lo = np.floor((np.minimum(a, b) - half_width - origin) / CELL).astype(int)
+    hi = np.ceil((np.maximum(a, b) + half_width - origin) / CELL).astype(int)
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, [ground.shape[1], ground.shape[0]])
+    keep = (hi > lo).all(1)
+    a, b, lo, hi = a[keep], b[keep], lo[keep], hi[keep]
+    if not len(a):
+        return
+    size = hi - lo                                                        # (K, 2) cells per box
+    count = size[:, 0] * size[:, 1]
+    seg = np.repeat(np.arange(len(a)), count)                             # every (segment, cell)
+    offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    ix = lo[seg, 0] + offset % size[seg, 0]
+    iy = lo[seg, 1] + offset // size[seg, 0]
+    cx = origin[0] + (ix + 0.5) * CELL                                    # cell centres
+    cy = origin[1] + (iy + 0.5) * CELL
+    ab = b - a
+    length2 = np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-9)[seg]
+    ax, ay, abx, aby = a[seg, 0], a[seg, 1], ab[seg, 0], ab[seg, 1]
+    t = np.clip(((cx - ax) * abx + (cy - ay) * aby) / length2, 0, 1)
+    near = np.hypot(cx - ax - t * abx, cy - ay - t * aby) <= half_width
+    ground[iy[near], ix[near]] = label
 
 
 def _fill_polygon(ground, origin, polygon: np.ndarray, label: int) -> None:
