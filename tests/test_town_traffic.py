@@ -189,3 +189,9 @@ def _types(scene) -> dict:
     from collections import Counter
 
     return dict(Counter(ObjectType(int(t)).name for t in scene.tracks.object_types))
+
+
+def test_every_sample_scene_has_an_agent_to_predict():
+    scenes = read_scenarios("data_samples/town/samples.tfrecord-00000-of-00001")
+    assert len(scenes) == 16
+    assert all(1 <= len(s.tracks_to_predict) <= 8 for s in scenes)

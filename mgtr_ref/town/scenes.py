@@ -144,7 +144,9 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
                     works_xy: np.ndarray | None = None) -> list[Scenario]:
     """Up to ``count`` scenarios from non-overlapping windows, one random SDC each; every
     other window prefers an SDC within 60 m of a construction zone (``works_xy`` (Z, 2)), so
-    that the works its LiDAR sees appear in the data."""
+    that the works its LiDAR sees appear in the data. As in WOMD, a scenario always has an
+    agent to predict: an SDC with none around it gives way to the next candidate, and a
+    window where no candidate has one is skipped."""
     scenes, index = [], MapIndex(features)
     for w, start in enumerate(range(0, len(log.times) - STEPS + 1, STEPS)):
         if len(scenes) >= count:
@@ -152,11 +154,17 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
         options = candidate_sdcs(log, start)
         if len(options) == 0:
             continue
+        preferred = np.zeros(len(options), bool)
         if works_xy is not None and len(works_xy) and w % 2 == 0:
             now = log.states[options, start + CURRENT, :2]                # (n, 2)
-            near = np.linalg.norm(now[:, None] - works_xy[None], axis=-1).min(1) < 60.0
-            options = options[near] if near.any() else options
-        sdc = int(options[rng.integers(len(options))])
-        scenes.append(cut_scenario(log, index, table, start, sdc, f"{town}_{w:03d}", rng,
-                                   map_radius=map_radius))
+            preferred = np.linalg.norm(now[:, None] - works_xy[None], axis=-1).min(1) < 60.0
+        first = options[preferred] if preferred.any() else options
+        sdc = int(first[rng.integers(len(first))])
+        rest = [int(a) for a in rng.permutation(options) if a != sdc]
+        for candidate in [sdc, *rest]:                                   # until one has targets
+            scene = cut_scenario(log, index, table, start, candidate, f"{town}_{w:03d}", rng,
+                                 map_radius=map_radius)
+            if scene.tracks_to_predict:
+                scenes.append(scene)
+                break
     return scenes

@@ -34,7 +34,7 @@ from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
 
-GENERATOR_VERSION = "town-3"
+GENERATOR_VERSION = "town-4"
 
 
 @dataclass(frozen=True)
