@@ -6,6 +6,7 @@ chapters:
   - file: notebooks/03_polylines
   - file: notebooks/04_multi_granular_map
   - file: notebooks/05_lidar_voxel_pooling
+  - file: notebooks/05b_lidar_extractor
   - file: notebooks/06_motion_aware_context_search
   - file: notebooks/07_local_attention_encoder
   - file: notebooks/08_intention_goals_decoder

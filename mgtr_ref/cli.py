@@ -5,6 +5,7 @@
     mgtr-ref metrics | evaluate | submit             evaluation (``mgtr_ref.cli_metrics``)
     mgtr-ref goals | describe | train | predict      the model (``mgtr_ref.cli_model``)
     mgtr-ref simulate --scenes N --seed S --out DIR  sample-town scenes (``mgtr_ref.town``)
+    mgtr-ref lidar-pretrain --train D --val D --out F  the LiDAR extractor (``mgtr_ref.lidar_net``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -38,6 +39,7 @@ from collections import Counter
 
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
+from mgtr_ref.lidar_net.cli import add_command as add_pretrain_command
 from mgtr_ref.town.simulate import add_command as add_simulate_command
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
@@ -134,6 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_commands(sub)
     add_model_commands(sub)
     add_simulate_command(sub)
+    add_pretrain_command(sub)
     return parser
 
 

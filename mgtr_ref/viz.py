@@ -120,6 +120,11 @@ def draw_agents(ax, scenario: Scenario, t: int) -> None:
                         fontsize=7, zorder=9)
 
 
+def lidar_palette() -> np.ndarray:
+    """(23,) colour of each ``LidarClass`` (index by class), grey where none is set."""
+    return np.array([LIDAR_COLORS.get(int(c), "#bdbdbd") for c in range(len(LidarClass))])
+
+
 def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
     """LiDAR points in the world frame, coloured by class; returns legend handles."""
     sweep = scenario.lidar
@@ -128,7 +133,7 @@ def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
     world = sweep.points_world()  # (N, 3)
     step = max(1, len(world) // max_points)
     labels = sweep.labels[::step]
-    colors = np.array([LIDAR_COLORS.get(int(c), "#bdbdbd") for c in range(len(LidarClass))])
+    colors = lidar_palette()
     ax.scatter(world[::step, 0], world[::step, 1], c=colors[labels], s=0.6, lw=0, zorder=3)
     return [Patch(color=colors[c], label="LiDAR " + LidarClass(c).name.lower().replace("_", " "))
             for c in np.unique(labels)]

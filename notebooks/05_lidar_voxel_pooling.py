@@ -28,8 +28,10 @@
 # $$ F_L^{(i)} = \mathrm{MLP}_i\big(\mathcal{P}^{(i)}(\Gamma(\mathcal{V}))\big) $$
 #
 # **In this notebook** the 32 "extractor" slots hold hand-made point statistics and the 22
-# class slots the simulator's true labels: the *interim* voxel feature, which keeps the 57-d
-# contract until the learned extractor exists (see the deviations table).
+# class slots the simulator's true labels: the *interim* voxel feature
+# (`lidar_features="interim"`), which keeps the 57-d contract and is easy to read by hand.
+# The default, `"learned"`, takes them from our pretrained, frozen segmentation network:
+# notebook 5b.
 
 # %%
 import inspect
@@ -62,9 +64,11 @@ from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
 print(inspect.getmodule(voxel_features).__doc__.split("\n\n")[2])
 
 # %%
+from dataclasses import replace
+
 from mgtr_ref.inputs.config import paper
 
-cfg = paper()
+cfg = replace(paper(), lidar_features="interim")
 keys, base = voxel_features(sweep.points, sweep.labels, cfg)
 print("non-empty base voxels (0.4 m):", len(keys), " feature width:", base.shape[1])
 

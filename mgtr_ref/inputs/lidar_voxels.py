@@ -3,8 +3,15 @@
 The paper takes a voxel feature map from a frozen LiDAR segmentation network (LidarMultiNet):
 ``C_l = 32`` features per voxel, concatenated with the 22-class one-hot of the predicted
 segmentation and the 3-D voxel centre, ``C_v = 57`` (Sec. IV-B), then average-pools it twice so
-that voxels are 0.8 m and 1.6 m wide. The learned extractor is a module still to come; until
-then the **interim** voxel feature below keeps the same 57-d contract:
+that voxels are 0.8 m and 1.6 m wide. Two sources of V keep that 57-d contract (config
+``lidar_features``):
+
+* ``"learned"`` (the default): our frozen, pretrained extractor (``mgtr_ref.lidar_net``) on
+  0.4 m x 0.4 m x 0.75 m voxels: 32 learned features, the one-hot of the **predicted** class,
+  the centre. Pooling runs over length and width only (the paper's "length and width of each
+  LiDAR voxel 0.8 m or 1.6 m"); the height bins stay.
+* ``"interim"``: hand-made statistics of 0.4 m cubes and the one-hot of the simulator's
+  **true** label (kept for comparison and for sweeps without an extractor), pooled in 3-D:
 
     ====== ===========================================================================
     0      log(1 + number of points)
@@ -24,10 +31,10 @@ then the **interim** voxel feature below keeps the same 57-d contract:
 Pooling (``pool``): a pooled voxel of factor ``f`` averages the features of its non-empty
 base voxels (0.4 m, so ``f`` = 2, 4 give 0.8 and 1.6 m); its centre is the mean of theirs.
 
-Deviations from the paper: slots 0-31 are hand-made point statistics, not learned features,
-and slots 32-53 use true labels, not predictions (config ``lidar_features="interim"``).
-Averaging runs over non-empty voxels only (dense pooling would average in empty space), and
-in the sensor-aligned grid, whose pooled centres are then transformed by Γ.
+Deviations from the paper: our own small extractor trained on simulated sweeps (``learned``);
+the ``interim`` features are hand-made and use true labels. Averaging runs over non-empty voxels
+only (dense pooling would average in empty space), and in the sensor-aligned grid, whose
+pooled centres are then transformed by Γ.
 """
 from __future__ import annotations
 
@@ -122,18 +129,35 @@ def voxel_features(points: np.ndarray, labels: np.ndarray, config: InputConfig):
     return keys, feats.astype(np.float32)
 
 
-def pool(keys: np.ndarray, feats: np.ndarray, factor: int):
-    """Average-pool base voxels by ``factor`` per edge: -> pooled keys and (V', 57) features."""
-    pooled_keys, inverse, counts = _group(np.floor_divide(keys, factor))
+def pool(keys: np.ndarray, feats: np.ndarray, factor: int, height: bool = True):
+    """Average-pool base voxels by ``factor`` per edge (``height=False``: in x and y only)
+    -> pooled keys and (V', 57) features."""
+    divisor = np.array([factor, factor, factor if height else 1])
+    pooled_keys, inverse, counts = _group(np.floor_divide(keys, divisor))
     return pooled_keys, _mean_by(feats.astype(np.float64), inverse, counts).astype(np.float32)
+
+
+def base_voxels(sweep: LidarSweep, config: InputConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Keys (V, 3) and 57-d features (V, 57) of a sweep's non-empty base voxels (docstring)."""
+    if config.lidar_features == "interim":
+        return voxel_features(sweep.points, sweep.labels, config)
+    from mgtr_ref.lidar_net.extractor import extract, load_extractor
+
+    net = load_extractor()[0]
+    if net.grid.voxel_size != config.voxel_size:
+        raise ValueError(f"the LiDAR extractor's voxels are {net.grid.voxel_size} m, the "
+                         f"input config asks for {config.voxel_size} m")
+    near = np.linalg.norm(sweep.points[:, :3], axis=1) <= config.lidar_range
+    out = extract(sweep.points[near], net)
+    return out.keys, out.features
 
 
 def lidar_voxels(sweep: LidarSweep, config: InputConfig) -> LidarVoxels:
     """The pooled voxels of every granularity (``lidar_pool_factors``) of one sweep."""
-    keys, feats = voxel_features(sweep.points, sweep.labels, config)
+    keys, feats = base_voxels(sweep, config)
     all_feats, grans = [], []
     for g, factor in enumerate(config.lidar_pool_factors):
-        _, pooled = pool(keys, feats, factor)
+        _, pooled = pool(keys, feats, factor, height=config.lidar_features == "interim")
         all_feats.append(pooled)
         grans.append(np.full(len(pooled), g, np.int64))
     feats = (np.concatenate(all_feats) if all_feats

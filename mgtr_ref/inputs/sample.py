@@ -24,11 +24,12 @@ from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
+from mgtr_ref.lidar_net.extractor import weights_id
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
 from mgtr_ref.utils import atomic_file
 
-CACHE_VERSION = 2  # bump when the preprocessing changes, to invalidate old caches
+CACHE_VERSION = 3  # bump when the preprocessing changes, to invalidate old caches
 
 
 @dataclass
@@ -163,7 +164,9 @@ class SampleCache:
 
     def __init__(self, root, config: InputConfig):
         self.config = config
-        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config))).encode()).hexdigest()[:12]
+        extractor = weights_id() if config.lidar_features == "learned" else None
+        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config), extractor)).encode()
+                           ).hexdigest()[:12]
         self.directory = Path(root) / key
         self.directory.mkdir(parents=True, exist_ok=True)
 

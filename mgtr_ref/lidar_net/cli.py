@@ -1,0 +1,50 @@
+"""``mgtr-ref lidar-pretrain``: the command line of ``mgtr_ref.lidar_net.pretrain``.
+
+    mgtr-ref lidar-pretrain --train DIR [DIR ...] --val DIR [DIR ...] --out FILE
+                            [--epochs E] [--batch B] [--lr LR] [--seed S]
+
+``--train`` and ``--val`` take ``mgtr-ref simulate`` output directories (or TFRecord files);
+use towns of other splits for ``--val``. Writes the checkpoint ``FILE`` and ``FILE.json``
+(command, data, per-epoch loss and validation mIoU, the best epoch's per-class IoU) and prints
+the per-class IoU. torch is imported only when the command runs.
+
+Deviations from the paper: none (not part of the paper).
+"""
+from __future__ import annotations
+
+import sys
+
+
+def add_command(sub) -> None:
+    """Register ``mgtr-ref lidar-pretrain`` on an argparse subparsers object."""
+    p = sub.add_parser("lidar-pretrain", help="train the LiDAR segmentation network")
+    p.add_argument("--train", nargs="+", required=True,
+                   help="simulate output directories (or TFRecord files) to train on")
+    p.add_argument("--val", nargs="+", required=True, help="sweeps of towns not in --train")
+    p.add_argument("--epochs", type=int, help="passes over the training sweeps (default 12)")
+    p.add_argument("--batch", type=int, help="sweeps per step (default 4)")
+    p.add_argument("--lr", type=float, help="AdamW learning rate (default 3e-3)")
+    p.add_argument("--seed", type=int, help="seed of weights, order and augmentation (0)")
+    p.add_argument("--out", required=True, help="checkpoint to write (+ .json report)")
+    p.set_defaults(run=_run)
+
+
+def _run(args) -> None:
+    from dataclasses import replace
+
+    from mgtr_ref.lidar_net.pretrain import PretrainConfig, pretrain, tfrecords
+
+    given = {k: getattr(args, k) for k in ("epochs", "batch", "lr", "seed")
+             if getattr(args, k) is not None}
+    config = replace(PretrainConfig(), **given)
+    train = [f for d in args.train for f in tfrecords(d)]
+    val = [f for d in args.val for f in tfrecords(d)]
+    shared = sorted({f.resolve() for f in train} & {f.resolve() for f in val})
+    if shared:
+        raise ValueError(f"--train and --val share {len(shared)} file(s), e.g. {shared[0]}: "
+                         f"validate on other towns (name the split's files)")
+    meta = pretrain(train, val, args.out, config, command="mgtr-ref " + " ".join(sys.argv[1:]))
+    for name, value in meta["val_iou"].items():
+        print(f"{name:>18} {value:.3f}")
+    print(f"best epoch {meta['best_epoch']} of {config.epochs}, {meta['seconds']} s -> "
+          f"{args.out}")

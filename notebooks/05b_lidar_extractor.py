@@ -1,0 +1,232 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 5b. The LiDAR feature extractor: a small pretrained, frozen segmentation network
+#
+# **Motivation.** Notebook 5 pooled *interim* voxel features: hand-made point statistics and the
+# simulator's true labels. A real car has no true labels. MGTR instead reads the voxel
+# features of a LiDAR segmentation network that the car runs anyway, frozen, and appends the
+# class that network *predicts*.
+#
+# **The paper (Sec. III-A.2, IV-B).** LidarMultiNet, pretrained on the Waymo Open Dataset and
+# frozen, gives $C_l = 32$ features per voxel from an intermediate layer. With the one-hot of
+# its predicted class (22) and the voxel centre (3), each voxel carries
+#
+# $$ V_v = [\, f_v \in \mathbb{R}^{32},\ \mathrm{onehot}(\arg\max \ell_v) \in \{0,1\}^{22},\
+#    (x_v, y_v, z_v) \,] \in \mathbb{R}^{57}. $$
+#
+# LidarMultiNet cannot be downloaded here, so `mgtr_ref.lidar_net` trains a small network of
+# its own on simulated sweeps, ships its weights, and freezes it, as the paper does.
+
+# %%
+import inspect
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+
+# %% [markdown]
+# ## From points to voxels
+# The grid is 0.4 m in x and y (pooling twice gives the paper's 0.8 m and 1.6 m) and has 8
+# height bins of 0.75 m, in the sensor frame. Each non-empty voxel gets 23 statistics of its
+# points and of its pillar (its height profile): the network's input.
+
+# %%
+from mgtr_ref.io import read_scenarios
+from mgtr_ref.lidar_net import voxelize as voxelize_module
+from mgtr_ref.lidar_net.voxelize import VoxelGrid, voxelize
+from mgtr_ref.scenario import LidarClass
+
+print(voxelize_module.__doc__.split("\n\n")[1])
+
+# %%
+scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+scene = max(scenes, key=lambda s: len(np.unique(s.lidar.labels)))   # the most varied sweep
+sweep = scene.lidar
+grid = VoxelGrid()
+voxels = voxelize(sweep.points, grid, sweep.labels)
+print("points:", len(sweep.points), " kept in the grid:", int(voxels.kept.sum()),
+      " non-empty voxels:", len(voxels), " grid:", grid.width, "x", grid.width, "x",
+      grid.z_bins)
+
+# %% [markdown]
+# **Check by hand.** The first statistic is log(1 + number of points): counting the points
+# that fall into the busiest voxel must give the same number.
+
+# %%
+busiest = int(np.argmax(voxels.stats[:, 0]))
+count = int((voxels.point_voxel == busiest).sum())
+print("voxel", voxels.keys[busiest].tolist(), "holds", count, "points; log(1 + n) =",
+      round(float(np.log1p(count)), 4), "; stats[0] =", round(float(voxels.stats[busiest, 0]), 4))
+
+# %% [markdown]
+# ## The network
+# A pillar + height design that runs on a laptop CPU: a voxel MLP, max-pooling into a 0.8 m
+# bird's-eye view, a small U-Net over 0.8, 1.6 and 3.2 m, and a voxel head whose last hidden
+# layer has the paper's 32 channels.
+
+# %%
+from mgtr_ref.lidar_net import network
+from mgtr_ref.lidar_net.network import LidarSegNet
+
+print(network.__doc__.split("\n\n")[1])
+print(inspect.getsource(LidarSegNet.forward))
+
+# %% [markdown]
+# ## The shipped weights
+# `mgtr-ref lidar-pretrain` trained them on simulated sweeps and scored them on towns it never
+# saw. The checkpoint stores the command, the data and the scores; it loads with
+# `torch.load(..., weights_only=True)` and comes back frozen.
+
+# %%
+from mgtr_ref.lidar_net.extractor import load_extractor
+
+net, meta = load_extractor()
+print("parameters:", sum(p.numel() for p in net.parameters()),
+      " trainable:", sum(p.numel() for p in net.parameters() if p.requires_grad))
+import textwrap
+
+print("\n".join(textwrap.wrap(meta["command"], 96, subsequent_indent="    ")))
+print("trained on", meta["train_sweeps"], "sweeps; validated on", meta["val_sweeps"],
+      "sweeps of other towns; best epoch", meta["best_epoch"])
+print("validation IoU, per point | per voxel (the class V carries):")
+for name in [c.name for c in LidarClass if c.name in meta["val_iou"]] + ["mIoU"]:
+    print(f"{name:>18} {meta['val_iou'][name]:.3f} | {meta['val_iou_voxel'][name]:.3f}")
+
+# %% [markdown]
+# ## Predicted against true classes
+# The 16 sample scenes come from towns that neither training nor validation saw. Each point
+# takes the class predicted for its voxel; IoU per class is TP / (TP + FP + FN).
+
+# %%
+from mgtr_ref.lidar_net.pretrain import confusion, iou_table
+
+scores = iou_table(confusion(net, [(s.lidar.points, s.lidar.labels) for s in scenes]))
+print("sample scenes, per-point IoU:")
+for name, value in scores.items():
+    print(f"{name:>18} {value:.3f}")
+
+# %%
+from mgtr_ref.lidar_net.extractor import extract
+from mgtr_ref.viz import lidar_palette
+
+colors = lidar_palette()
+
+out = extract(sweep.points)
+predicted = out.classes[out.voxels.point_voxel]                  # (N,) class of each point
+xyz = sweep.points[out.voxels.kept]
+truth = sweep.labels[out.voxels.kept]
+from matplotlib.patches import Patch
+
+
+def legend(ax, labels):
+    """The 8 most frequent classes of ``labels``."""
+    top = np.argsort(-np.bincount(labels, minlength=23))[:8]
+    ax.legend(handles=[Patch(color=colors[c], label=LidarClass(int(c)).name.lower())
+                       for c in top], loc="lower left", fontsize=7)
+
+
+fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharex=True, sharey=True)
+for ax, labels, title in ((axes[0], truth, "true classes"), (axes[1], predicted, "predicted")):
+    ax.scatter(xyz[:, 0], xyz[:, 1], s=0.3, c=colors[labels])
+    ax.set_title(f"{scene.scenario_id}: {title}")
+    ax.set_aspect("equal")
+    ax.set_xlim(-45, 45)
+    ax.set_ylim(-45, 45)
+    legend(ax, labels)
+fig.tight_layout()
+plt.show()
+print("points whose class is right:", round(float((predicted == truth).mean()), 3))
+
+# %% [markdown]
+# ## The 57-d voxel feature, pooled
+# The one-hot sums to 1, the centre is the voxel's, and average pooling over length and width
+# (the height bins stay) gives the 0.8 m and 1.6 m granularities of notebook 5.
+
+# %%
+from mgtr_ref.inputs.config import paper
+from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool
+from mgtr_ref.lidar_net.extractor import CLASS_SLICE
+
+print("V:", out.features.shape, " one-hot sums:", np.unique(out.features[:, CLASS_SLICE].sum(1)))
+for factor in (2, 4):
+    keys, pooled = pool(out.keys, out.features, factor, height=False)
+    print(f"pooled by {factor} ({0.4 * factor:.1f} m): {len(keys)} voxels")
+tokens = lidar_voxels(sweep, paper())
+print("LiDAR tokens per granularity:", np.bincount(tokens.granularity).tolist())
+
+# %% [markdown]
+# ## A real sweep: Argoverse 2
+# No labels exist for it: the picture is the check. Its points are moved to the top LiDAR's
+# position (from the log's calibration) and intensities scaled to [0, 1]. The sample
+# (`../shared/data/real/av2`, Argoverse 2, CC BY-NC-SA 4.0) is not part of this project, and
+# neither is this cell's output: the committed notebook leaves it empty. Run the cell where
+# the sample is present to see the picture.
+
+# %% tags=["nbval-ignore-output"]
+from pathlib import Path
+
+from mgtr_ref.lidar_net.av2 import read_av2_sweep
+
+log = Path("../../shared/data/real/av2/sensor_7fab2350")
+if log.exists():
+    real = read_av2_sweep(sorted((log / "sensors" / "lidar").glob("*.feather"))[0])
+    real_out = extract(real)
+    cls = real_out.classes[real_out.voxels.point_voxel]
+    pts = real[real_out.voxels.kept]
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.scatter(pts[:, 0], pts[:, 1], s=0.3, c=colors[cls])
+    ax.set_aspect("equal")
+    ax.set_xlim(-45, 45)
+    ax.set_ylim(-45, 45)
+    ax.set_title("Argoverse 2 sweep: predicted classes")
+    legend(ax, cls)
+    plt.show()
+    names, counts = np.unique(cls, return_counts=True)
+    for c, n in sorted(zip(names, counts), key=lambda t: -t[1])[:8]:
+        print(f"{LidarClass(int(c)).name:>18} {n / len(cls):.3f}")
+else:
+    print("Argoverse 2 sample absent: skipped")
+
+# %% [markdown]
+# **What the domain gap looks like** (read off the picture above, when the sample is present).
+# What transfers: the road around the car, and the walls along the streets (building). What
+# does not: real parked and moving cars, with curved bodies, glass that returns nothing and
+# two stacked sensors, come out as pedestrians, bicycles or vegetation, and hardly ever as
+# car; about 60 % of all points are called building, because in the town every tall, flat
+# surface is one; and no lane markers are found, because real intensities follow surface
+# reflectance on another scale, while ours are a constant per class. A network for real
+# sweeps needs real labelled sweeps (the paper's LidarMultiNet is trained on Waymo's), or at
+# least intensities and shapes closer to real ones in the simulator.
+
+# %% [markdown]
+# ## Summary
+# * A sweep becomes voxels of 0.4 m x 0.4 m x 0.75 m with 15 point statistics each.
+# * A small pillar + height network, pretrained on simulated sweeps and frozen, gives every
+#   voxel 32 features and a predicted class; with the centre, that is the paper's 57-d V.
+# * `lidar_features="learned"` (the default) feeds these to the encoder; the interim features
+#   of notebook 5 remain as `"interim"`.
+# * On towns it never saw it segments well (mIoU about 0.75 per point); on a real sweep it
+#   finds the road and the walls but not the cars: a simulator-to-real gap, not a bug.
+#
+# ## Exercises
+# 1. Train a network with `--epochs 5` and compare its per-class IoU with the shipped one.
+# 2. Which classes does the network confuse most? Print the largest off-diagonal entries of
+#    `confusion(net, ...)`.
+# 3. Replace the predicted one-hot with the true labels (the interim features) and think about
+#    what the motion model would then learn that a real car could not provide.
