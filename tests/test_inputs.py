@@ -191,3 +191,8 @@ def test_context_search_on_a_scene(sample_scene):
         if speed < 1.0:  # slow agents see context around them, not 30 m ahead
             assert spread["motion_aware", req.track_index] < spread["fixed_offset",
                                                                     req.track_index]
+
+
+def test_collate_names_an_empty_batch():
+    with pytest.raises(ValueError, match="no samples"):
+        collate([])

@@ -193,3 +193,4 @@ def test_lidar_pretrain_command_refuses_validating_on_training_files(tmp_path, c
                  "--out", str(tmp_path / "x.pt")]) == 2
     assert "no TFRecord files" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+

@@ -138,6 +138,8 @@ def _pad(arrays: list[np.ndarray], length: int | None = None) -> np.ndarray:
 
 def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Batch:
     """Pad and stack samples (map and LiDAR to ``Ñ_m`` and ``Ñ_l`` when a config is given)."""
+    if not samples:
+        raise ValueError("collate: no samples (a scenario without tracks_to_predict gives none)")
     m = config.num_map_tokens if config else None
     ell = config.num_lidar_tokens if config else None
     get = lambda name: [getattr(s, name) for s in samples]   # noqa: E731
