@@ -44,12 +44,11 @@ import numpy as np
 
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.frames import AgentFrame
+from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, extract, load_extractor
+from mgtr_ref.lidar_net.voxelize import NUM_CLASSES, group_mean, majority_labels
 from mgtr_ref.scenario import LidarSweep
 
 NUM_VOXEL_FEATURES = 57   # C_v
-NUM_EXTRACTOR_FEATURES = 32  # C_l
-NUM_CLASSES = 22
-CENTRE_SLICE = slice(54, 57)
 
 
 @dataclass(frozen=True)
@@ -73,20 +72,13 @@ def _group(keys: np.ndarray):
     return uniq, inverse.reshape(-1), counts
 
 
-def _mean_by(values: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Per-group mean of (N, C) values."""
-    out = np.zeros((len(counts), values.shape[1]))
-    np.add.at(out, inverse, values)
-    return out / counts[:, None]
-
-
 def _shape_features(offsets, inverse, counts):
     """Second moments (V, 6), eigen shape features (V, 3), surface verticality (V, 1)."""
     pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
-    mom = _mean_by(np.stack([offsets[:, i] * offsets[:, j] for i, j in pairs], 1), inverse,
+    mom = group_mean(np.stack([offsets[:, i] * offsets[:, j] for i, j in pairs], 1), inverse,
                    counts)                                                       # (V, 6)
     cov = mom[:, [0, 3, 4, 3, 1, 5, 4, 5, 2]].reshape(-1, 3, 3)
-    mean = _mean_by(offsets, inverse, counts)
+    mean = group_mean(offsets, inverse, counts)
     cov = cov - mean[:, :, None] * mean[:, None, :]
     evals, evecs = np.linalg.eigh(cov)                                           # ascending
     l3, l2, l1 = np.maximum(evals, 0).T
@@ -104,24 +96,21 @@ def voxel_features(points: np.ndarray, labels: np.ndarray, config: InputConfig):
     centre = (keys + 0.5) * size                                                 # (V, 3)
     off = (points[:, :3] - centre[inverse]) / size                  # (N, 3) in [-0.5, 0.5]
     inten = points[:, 3:4]
-    mean_off = _mean_by(off, inverse, counts)
-    std = np.sqrt(np.maximum(_mean_by(off ** 2, inverse, counts) - mean_off ** 2, 0))
+    mean_off = group_mean(off, inverse, counts)
+    std = np.sqrt(np.maximum(group_mean(off ** 2, inverse, counts) - mean_off ** 2, 0))
     zmin, zmax = np.full(len(keys), np.inf), np.full(len(keys), -np.inf)
     np.minimum.at(zmin, inverse, off[:, 2])
     np.maximum.at(zmax, inverse, off[:, 2])
     imin, imax = np.full(len(keys), np.inf), np.full(len(keys), -np.inf)
     np.minimum.at(imin, inverse, inten[:, 0])
     np.maximum.at(imax, inverse, inten[:, 0])
-    imean = _mean_by(inten, inverse, counts)[:, 0]
-    istd = np.sqrt(np.maximum(_mean_by(inten ** 2, inverse, counts)[:, 0] - imean ** 2, 0))
+    imean = group_mean(inten, inverse, counts)[:, 0]
+    istd = np.sqrt(np.maximum(group_mean(inten ** 2, inverse, counts)[:, 0] - imean ** 2, 0))
     mom, shape, vertical = _shape_features(off, inverse, counts)
     hist_bin = np.clip(((off[:, 2] + 0.5) * 8).astype(int), 0, 7)
-    hist = _mean_by(np.eye(8)[hist_bin], inverse, counts)                         # (V, 8)
-    votes = np.zeros((len(keys), NUM_CLASSES + 1))
-    np.add.at(votes, (inverse, labels.astype(int)), 1)
-    votes[:, 0] = 0                                                              # UNDEFINED
-    one_hot = np.where(votes.max(1, keepdims=True) > 0,
-                       np.eye(NUM_CLASSES + 1)[votes.argmax(1)], 0)[:, 1:]       # (V, 22)
+    hist = group_mean(np.eye(8)[hist_bin], inverse, counts)                         # (V, 8)
+    majority = majority_labels(labels, inverse, len(keys))                       # (V,) 0-22
+    one_hot = np.eye(NUM_CLASSES + 1)[majority][:, 1:]                           # (V, 22)
     dist = np.linalg.norm(centre, axis=1, keepdims=True) / config.lidar_range
     feats = np.concatenate([np.log1p(counts)[:, None], mean_off, std, zmin[:, None],
                             zmax[:, None], imean[:, None], istd[:, None], imin[:, None],
@@ -134,15 +123,13 @@ def pool(keys: np.ndarray, feats: np.ndarray, factor: int, height: bool = True):
     -> pooled keys and (V', 57) features."""
     divisor = np.array([factor, factor, factor if height else 1])
     pooled_keys, inverse, counts = _group(np.floor_divide(keys, divisor))
-    return pooled_keys, _mean_by(feats.astype(np.float64), inverse, counts).astype(np.float32)
+    return pooled_keys, group_mean(feats.astype(np.float64), inverse, counts).astype(np.float32)
 
 
 def base_voxels(sweep: LidarSweep, config: InputConfig) -> tuple[np.ndarray, np.ndarray]:
     """Keys (V, 3) and 57-d features (V, 57) of a sweep's non-empty base voxels (docstring)."""
     if config.lidar_features == "interim":
         return voxel_features(sweep.points, sweep.labels, config)
-    from mgtr_ref.lidar_net.extractor import extract, load_extractor
-
     net = load_extractor()[0]
     if net.grid.voxel_size != config.voxel_size:
         raise ValueError(f"the LiDAR extractor's voxels are {net.grid.voxel_size} m, the "

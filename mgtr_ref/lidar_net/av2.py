@@ -51,7 +51,7 @@ def read_av2_sweep(path, log_dir=None) -> np.ndarray:
     missing = {"x", "y", "z", "intensity"} - set(table.column_names)
     if missing:
         raise KeyError(f"{path}: missing columns {sorted(missing)}")
-    xyz = np.stack([table.column(k).to_numpy().astype(np.float64) for k in "xyz"], 1)
-    origin = sensor_position(Path(log_dir) if log_dir else path.parents[2])
-    intensity = table.column("intensity").to_numpy().astype(np.float64) / 255.0
+    xyz = np.stack([table.column(k).to_numpy().astype(np.float64) for k in "xyz"], 1)  # (N, 3)
+    origin = sensor_position(Path(log_dir) if log_dir else path.parents[2])           # (3,)
+    intensity = table.column("intensity").to_numpy().astype(np.float64) / 255.0       # (N,)
     return np.concatenate([xyz - origin, intensity[:, None]], 1).astype(np.float32)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mgtr_ref.lidar_net.network import LidarSegNet, SegNetConfig
+from mgtr_ref.lidar_net.network import LidarSegNet, SegNetConfig, voxel_batch
 from mgtr_ref.lidar_net.voxelize import NUM_CLASSES, VoxelGrid, Voxels, voxelize
 
 WEIGHTS = Path(__file__).parent / "weights" / "lidar_segnet.pt"
@@ -104,9 +104,9 @@ def extract(points: np.ndarray, net: LidarSegNet | None = None) -> ExtractedVoxe
     """(N, 4) sensor-frame points -> the 57-d features V of every non-empty voxel (Eq. above)."""
     net = net if net is not None else load_extractor()[0]
     voxels = voxelize(points, net.grid)
+    t = voxel_batch([voxels])
     with torch.no_grad():
-        feats, logits = net(torch.from_numpy(voxels.stats), torch.from_numpy(voxels.keys),
-                            torch.zeros(len(voxels), dtype=torch.int64))    # (V, 32), (V, 22)
+        feats, logits = net(t["stats"], t["keys"], t["sweep"])             # (V, 32), (V, 22)
     classes = logits.argmax(1).numpy()                                     # (V,) 0-21
     one_hot = np.eye(NUM_CLASSES, dtype=np.float32)[classes]               # (V, 22)
     features = np.concatenate([feats.numpy(), one_hot, voxels.centres.astype(np.float32)], 1)

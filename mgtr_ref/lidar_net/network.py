@@ -26,11 +26,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mgtr_ref.lidar_net.voxelize import NUM_CLASSES, NUM_POINT_STATS, NUM_STATS, VoxelGrid
+from mgtr_ref.lidar_net.voxelize import (NUM_CLASSES, NUM_POINT_STATS, NUM_STATS, VoxelGrid,
+                                         Voxels)
 
 
 @dataclass(frozen=True)
@@ -111,3 +113,20 @@ class LidarSegNet(nn.Module):
                      point_stats: torch.Tensor) -> torch.Tensor:
         """features (V, 32) from ``forward``, point_voxel (N,), point_stats (N, 5) -> (N, 22)."""
         return self.point_head(torch.cat([features[point_voxel], point_stats], 1))
+
+
+def voxel_batch(voxels: list[Voxels]) -> dict[str, torch.Tensor]:
+    """The network's inputs for sweeps, concatenated: stats (V, S), keys (V, 3), sweep index
+    (V,), point_voxel (N,) (into the concatenated voxels), point_stats (N, 5); and, where the
+    voxels are labelled, labels (V,) and point_labels (N,) as classes 0-21 (-1: none)."""
+    first = np.cumsum([0] + [len(v) for v in voxels[:-1]])                # (B,) first voxel
+    out = {"stats": np.concatenate([v.stats for v in voxels]),
+           "keys": np.concatenate([v.keys for v in voxels]),
+           "sweep": np.repeat(np.arange(len(voxels)), [len(v) for v in voxels]),
+           "point_voxel": np.concatenate([v.point_voxel + f for v, f in zip(voxels, first,
+                                                                           strict=True)]),
+           "point_stats": np.concatenate([v.point_stats for v in voxels])}
+    if all(v.labels is not None for v in voxels):
+        out["labels"] = np.concatenate([v.labels for v in voxels]) - 1
+        out["point_labels"] = np.concatenate([v.point_labels for v in voxels]) - 1
+    return {k: torch.from_numpy(v) for k, v in out.items()}

@@ -31,7 +31,7 @@ import torch
 from torch.nn import functional as F
 
 from mgtr_ref.lidar_net.extractor import save_checkpoint
-from mgtr_ref.lidar_net.network import LidarSegNet
+from mgtr_ref.lidar_net.network import LidarSegNet, voxel_batch
 from mgtr_ref.lidar_net.voxelize import NUM_CLASSES, VoxelGrid, Voxels, voxelize
 from mgtr_ref.scenario import LidarClass
 
@@ -74,7 +74,8 @@ def tfrecords(directory) -> list[Path]:
 
 
 def augment(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A random yaw rotation about the sensor, and a mirror image (y -> -y) half the time."""
+    """A random yaw rotation about the sensor, and a mirror image (y -> -y) half the time
+    (training augmentation, ours: the paper does not describe LidarMultiNet's training)."""
     angle = rng.uniform(-np.pi, np.pi)
     c, s = np.cos(angle), np.sin(angle)
     out = points.astype(np.float64).copy()
@@ -95,54 +96,45 @@ def crop(points: np.ndarray, labels: np.ndarray, config: PretrainConfig, rng):
 
 
 def class_weights(voxels: list[Voxels]) -> torch.Tensor:
-    """(22,) w_c proportional to (n_c / n)^(-1/2), mean 1 over the classes that occur; 0 else."""
+    """(22,) w_c proportional to (n_c / n)^(-1/2), mean 1 over the classes that occur; 0 else
+    (the loss in the module docstring)."""
     counts = np.bincount(np.concatenate([v.labels for v in voxels]), minlength=NUM_CLASSES + 1)
     counts = counts[1:].astype(np.float64)
     w = np.where(counts > 0, (counts / counts.sum()).clip(1e-12) ** -0.5, 0.0)
     return torch.tensor(w / w[counts > 0].mean(), dtype=torch.float32)
 
 
-def batch_tensors(voxels: list[Voxels]) -> dict[str, torch.Tensor]:
-    """Concatenate sweeps: stats (V, S), keys (V, 3), sweep index (V,), point_voxel (N,)
-    (into the concatenated voxels), point_stats (N, 5); labels (V,) and point_labels (N,)
-    as classes 0-21 (-1: none) where the voxels are labelled."""
-    first = np.cumsum([0] + [len(v) for v in voxels[:-1]])
-    out = {"stats": np.concatenate([v.stats for v in voxels]),
-           "keys": np.concatenate([v.keys for v in voxels]),
-           "sweep": np.repeat(np.arange(len(voxels)), [len(v) for v in voxels]),
-           "point_voxel": np.concatenate([v.point_voxel + f for v, f in zip(voxels, first,
-                                                                           strict=True)]),
-           "point_stats": np.concatenate([v.point_stats for v in voxels])}
-    if all(v.labels is not None for v in voxels):
-        out["labels"] = np.concatenate([v.labels for v in voxels]) - 1
-        out["point_labels"] = np.concatenate([v.point_labels for v in voxels]) - 1
-    return {k: torch.from_numpy(v) for k, v in out.items()}
-
-
 def predict(net: LidarSegNet, voxels: Voxels) -> tuple[np.ndarray, np.ndarray]:
     """Classes 1-22 of one sweep's voxels (V,) (voxel head) and points (N,) (point head)."""
-    t = batch_tensors([voxels])
+    t = voxel_batch([voxels])
     with torch.no_grad():
-        features, logits = net(t["stats"], t["keys"], t["sweep"])
-        points = net.point_logits(features, t["point_voxel"], t["point_stats"])
+        features, logits = net(t["stats"], t["keys"], t["sweep"])        # (V, 32), (V, 22)
+        points = net.point_logits(features, t["point_voxel"], t["point_stats"])  # (N, 22)
     return logits.argmax(1).numpy() + 1, points.argmax(1).numpy() + 1
 
 
-def confusion(net: LidarSegNet, sweeps, level: str = "point") -> np.ndarray:
-    """(23, 23) point counts [true class, predicted class] over labelled sweeps. ``level``:
-    "point" (the point head) or "voxel" (each point takes its voxel's class: what V carries)."""
-    conf = np.zeros((NUM_CLASSES + 1, NUM_CLASSES + 1), np.int64)
+def confusions(net: LidarSegNet, voxels: list[Voxels]) -> tuple[np.ndarray, np.ndarray]:
+    """(23, 23) point counts [true class, predicted class] over labelled voxelised sweeps, by
+    the point head and by voxel (each point takes its voxel's class: what V carries)."""
+    by_point = np.zeros((NUM_CLASSES + 1, NUM_CLASSES + 1), np.int64)
+    by_voxel = np.zeros_like(by_point)
     net.eval()
-    for points, labels in sweeps:
-        v = voxelize(points, net.grid, labels)
-        by_voxel, by_point = predict(net, v)
-        predicted = by_point if level == "point" else by_voxel[v.point_voxel]
-        np.add.at(conf, (v.point_labels, predicted), 1)
-    return conf
+    for v in voxels:
+        voxel_class, point_class = predict(net, v)
+        np.add.at(by_point, (v.point_labels, point_class), 1)
+        np.add.at(by_voxel, (v.point_labels, voxel_class[v.point_voxel]), 1)
+    return by_point, by_voxel
+
+
+def confusion(net: LidarSegNet, sweeps, level: str = "point") -> np.ndarray:
+    """``confusions`` of labelled sweeps (points, labels) at one ``level``: "point" or "voxel"."""
+    voxels = [voxelize(points, net.grid, labels) for points, labels in sweeps]
+    return confusions(net, voxels)[0 if level == "point" else 1]
 
 
 def iou_table(conf: np.ndarray) -> dict[str, float]:
-    """Per-class IoU TP / (TP + FP + FN) for the classes present in the truth, and 'mIoU'."""
+    """Per-class IoU TP / (TP + FP + FN) for the classes present in the truth, and 'mIoU'
+    (the usual segmentation score; the paper reports none for its extractor)."""
     out = {}
     for c in range(1, NUM_CLASSES + 1):
         tp, truth, pred = conf[c, c], conf[c].sum(), conf[:, c].sum() - conf[0, c]
@@ -160,7 +152,7 @@ def _epoch(net, optimizer, schedule, train, weights, config, rng, bar) -> float:
         windows = [crop(augment(p, rng) if config.augment else p, lab, config, rng)
                    for p, lab in chosen]
         voxels = [voxelize(p, net.grid, lab) for p, lab in windows]
-        t = batch_tensors(voxels)
+        t = voxel_batch(voxels)
         features, logits = net(t["stats"], t["keys"], t["sweep"])            # (V, 32), (V, 22)
         points = net.point_logits(features, t["point_voxel"], t["point_stats"])  # (N, 22)
         keep, keep_points = t["labels"] >= 0, t["point_labels"] >= 0
@@ -198,7 +190,8 @@ def _pretrain(train_paths, val_paths, out, config: PretrainConfig, grid: VoxelGr
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    train, val = read_sweeps(train_paths), read_sweeps(val_paths)
+    train = read_sweeps(train_paths)
+    val = [voxelize(p, grid, lab) for p, lab in read_sweeps(val_paths)]    # once: no augmenting
     net = LidarSegNet(grid)
     weights = class_weights([voxelize(p, grid, lab) for p, lab in train])
     optimizer = torch.optim.AdamW(net.parameters(), lr=config.lr,
@@ -210,20 +203,20 @@ def _pretrain(train_paths, val_paths, out, config: PretrainConfig, grid: VoxelGr
                disable=not progress)
     for epoch in range(config.epochs):
         loss = _epoch(net, optimizer, schedule, train, weights, config, rng, bar)
-        scores = iou_table(confusion(net, val))                             # per point
+        scores, voxel_scores = (iou_table(c) for c in confusions(net, val))
         history.append({"epoch": epoch + 1, "loss": round(loss, 4),
                         "val_mIoU": round(scores["mIoU"], 4)})
         bar.set_postfix(loss=f"{loss:.3f}", mIoU=f"{scores['mIoU']:.3f}")
-        if best is None or scores["mIoU"] > best[0]["mIoU"]:
-            best = (scores, {k: v.clone() for k, v in net.state_dict().items()}, epoch + 1)
+        if best is None or scores["mIoU"] > best[0]["mIoU"]:                # per point
+            best = (scores, {k: v.clone() for k, v in net.state_dict().items()}, epoch + 1,
+                    voxel_scores)
     bar.close()
     net.load_state_dict(best[1])
-    voxel_scores = iou_table(confusion(net, val, level="voxel"))
     meta = {"command": command, "config": asdict(config), "grid": asdict(grid),
             "train": [str(p) for p in train_paths], "val": [str(p) for p in val_paths],
             "train_sweeps": len(train), "val_sweeps": len(val), "best_epoch": best[2],
             "val_iou": {k: round(v, 4) for k, v in best[0].items()},
-            "val_iou_voxel": {k: round(v, 4) for k, v in voxel_scores.items()},
+            "val_iou_voxel": {k: round(v, 4) for k, v in best[3].items()},
             "history": history,
             "seconds": round(time.perf_counter() - start, 1),
             "torch": torch.__version__}

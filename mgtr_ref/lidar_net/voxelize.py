@@ -80,15 +80,17 @@ class Voxels:
         return len(self.keys)
 
 
-def _mean(values: np.ndarray, inverse: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """Per-voxel mean of (N, C) values -> (V, C)."""
+def group_mean(values: np.ndarray, inverse: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Per-group mean of (N, C) values -> (G, C); ``inverse`` (N,) group of each row,
+    ``count`` (G,) rows per group (the averaging of the paper's pooling P, Eq. 2)."""
     out = np.zeros((len(count), values.shape[1]))
     np.add.at(out, inverse, values)
     return out / count[:, None]
 
 
 def voxelize(points: np.ndarray, grid: VoxelGrid, labels: np.ndarray | None = None) -> Voxels:
-    """(N0, 4) sensor-frame x, y, z, intensity (+ optional (N0,) labels) -> ``Voxels``."""
+    """(N0, 4) sensor-frame x, y, z, intensity (+ optional (N0,) labels) -> ``Voxels``: the
+    voxel space D x H x W of the paper's extractor (Sec. III-A.2), ours in the docstring."""
     points = np.asarray(points, np.float64)
     if points.ndim != 2 or points.shape[1] != 4:
         raise ValueError(f"points must be (N, 4) x, y, z, intensity, got {points.shape}")
@@ -108,14 +110,15 @@ def voxelize(points: np.ndarray, grid: VoxelGrid, labels: np.ndarray | None = No
                         -grid.range + (keys[:, 1] + 0.5) * size,
                         grid.z_min + (keys[:, 2] + 0.5) * grid.z_size], 1)     # (V, 3)
     offset = (pts[:, :3] - centres[inverse]) / scale                            # (N, 3)
-    mean = _mean(offset, inverse, count)
-    std = np.sqrt(np.maximum(_mean(offset ** 2, inverse, count) - mean ** 2, 0))
+    mean = group_mean(offset, inverse, count)
+    std = np.sqrt(np.maximum(group_mean(offset ** 2, inverse, count) - mean ** 2, 0))
     zlo, zhi = np.full(len(uniq), np.inf), np.full(len(uniq), -np.inf)
     np.minimum.at(zlo, inverse, offset[:, 2])
     np.maximum.at(zhi, inverse, offset[:, 2])
     inten = pts[:, 3]
-    imean = _mean(inten[:, None], inverse, count)[:, 0]
-    istd = np.sqrt(np.maximum(_mean(inten[:, None] ** 2, inverse, count)[:, 0] - imean ** 2, 0))
+    imean = group_mean(inten[:, None], inverse, count)[:, 0]
+    istd = np.sqrt(np.maximum(group_mean(inten[:, None] ** 2, inverse, count)[:, 0]
+                              - imean ** 2, 0))
     imax = np.full(len(uniq), -np.inf)
     np.maximum.at(imax, inverse, inten)
     pillar = uniq // grid.z_bins                                                # (V,)
@@ -143,7 +146,8 @@ def voxelize(points: np.ndarray, grid: VoxelGrid, labels: np.ndarray | None = No
 
 
 def majority_labels(labels: np.ndarray, inverse: np.ndarray, voxels: int) -> np.ndarray:
-    """(N,) point classes -> (V,) the most frequent class 1-22 of each voxel (0 if none)."""
+    """(N,) point classes -> (V,) the most frequent class 1-22 of each voxel (0 if none; ties
+    go to the lower class): a voxel's label, the one-hot of Sec. IV-B for true labels."""
     votes = np.zeros((voxels, NUM_CLASSES + 1), np.int64)
     np.add.at(votes, (inverse, labels.astype(np.int64)), 1)
     votes[:, 0] = 0                                              # UNDEFINED does not vote

@@ -95,11 +95,11 @@ class MapIndex:
         return [self.features[k] for k in np.unique(self.owner[near])]
 
 
-def cut_scenario(log: TrafficLog, features: list | MapIndex, table: SignalTable, start: int,
-                 sdc: int, scenario_id: str, rng, radius: float = 80.0,
+def cut_scenario(log: TrafficLog, index: MapIndex, table: SignalTable, start: int, sdc: int,
+                 scenario_id: str, rng, radius: float = 80.0,
                  map_radius: float = 150.0) -> Scenario:
     """One WOMD scenario of the window ``start .. start + 90`` around agent ``sdc``; the map
-    is cropped from ``features`` (a list, or a ``MapIndex`` of it when cutting many)."""
+    is cropped from the town's ``index``."""
     window = slice(start, start + STEPS)
     states, exists = log.states[:, window], log.valid[:, window]          # (A, 91, .)
     near = np.linalg.norm(states[..., :2] - states[sdc, :, None, :2].transpose(1, 0, 2),
@@ -116,7 +116,6 @@ def cut_scenario(log: TrafficLog, features: list | MapIndex, table: SignalTable,
     targets = choose_targets(types, score, rng)
     ids = np.array([hash_id(log.agent_ids[k]) for k in keep], np.int32)
     centre = states[sdc_index, CURRENT, :2]
-    index = features if isinstance(features, MapIndex) else MapIndex(features)
     features = index.crop(centre, map_radius)
     interesting = sorted(targets, key=lambda a: -score[a])[:2]
     return Scenario(

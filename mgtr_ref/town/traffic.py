@@ -190,7 +190,8 @@ def box_states(raw: np.ndarray, size) -> np.ndarray:
 # per step for all agents instead of six per agent): front-bumper position, compass angle,
 # speed, road and lane index. TraCI's variable ids, as in ``libsumo.constants.VAR_*``.
 VAR_POSITION3D, VAR_ANGLE, VAR_SPEED, VAR_ROAD_ID, VAR_LANE_INDEX = 0x39, 0x43, 0x40, 0x50, 0x52
-_VARIABLES = (VAR_POSITION3D, VAR_ANGLE, VAR_SPEED, VAR_ROAD_ID, VAR_LANE_INDEX)
+_PERSON_VARIABLES = (VAR_POSITION3D, VAR_ANGLE, VAR_SPEED, VAR_ROAD_ID)
+_VEHICLE_VARIABLES = (*_PERSON_VARIABLES, VAR_LANE_INDEX)  # walkers have no lane index
 
 
 def _subscribe_departed(ls) -> None:
@@ -198,9 +199,9 @@ def _subscribe_departed(ls) -> None:
     are not agents and stay unrecorded)."""
     for agent in ls.simulation.getDepartedIDList():
         if not agent.startswith("works"):
-            ls.vehicle.subscribe(agent, _VARIABLES)
+            ls.vehicle.subscribe(agent, _VEHICLE_VARIABLES)
     for agent in ls.simulation.getDepartedPersonIDList():
-        ls.person.subscribe(agent, _VARIABLES[:4])
+        ls.person.subscribe(agent, _PERSON_VARIABLES)
 
 
 def _record_step(ls, rows: list, step: int, sizes: dict) -> None:
