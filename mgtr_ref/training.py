@@ -35,10 +35,12 @@ def read_all(files: Iterable) -> list:
 
 
 def learning_rate(config: MGTRConfig, epoch: int) -> float:
-    """Sec. IV-B: constant, then halved every ``decay_every`` epochs from ``decay_start_epoch``."""
+    """Sec. IV-B, "decayed by a factor of 0.5 every two epochs after 20 epochs", read as MTR's
+    code does: epochs are counted from 0 and the rate halves at the start of epochs
+    ``decay_start + decay_every``, ``+ 2 decay_every``, ... (22, 24, 26 and 28 of the paper's 30:
+    four halvings)."""
     t = config.train
-    steps = max(0, (epoch - t.decay_start_epoch) // t.decay_every + 1) if epoch >= \
-        t.decay_start_epoch else 0
+    steps = max(0, epoch - t.decay_start_epoch) // t.decay_every
     return t.learning_rate * t.decay_factor ** steps
 
 

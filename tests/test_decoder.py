@@ -1,4 +1,5 @@
 """Decoder, losses, inference and the whole model (Sec. III-C, III-D), training and commands."""
+import copy
 import json
 import warnings
 
@@ -7,6 +8,7 @@ import pytest
 import torch
 
 from mgtr_ref.cli import main
+from mgtr_ref.inputs.agent_polylines import VELOCITY
 from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.inputs.sample import collate, scene_samples
 from mgtr_ref.model.decoder import nearest_to_points
@@ -18,6 +20,7 @@ from mgtr_ref.predictions import Predictions
 from mgtr_ref.training import load_checkpoint
 
 SAMPLES = "data_samples/handmade_intersection.tfrecord"
+TOWN = "data_samples/town/samples.tfrecord-00000-of-00001"
 
 
 def test_gmm_nll_equals_torch_distributions():
@@ -63,9 +66,75 @@ def test_trajectory_aware_search_picks_tokens_near_the_path():
     mask = torch.ones(1, 200, dtype=torch.bool)
     mask[0, 150:] = False
     path = torch.stack([torch.linspace(0, 100, 8), torch.full((8,), 50.0)], -1)[None, None]
-    index, valid = nearest_to_points(tokens, mask, path, 10)
+    member = nearest_to_points(tokens, mask, path, 10)                   # (1, 1, 200)
     d = torch.cdist(tokens[0], path[0, 0]).amin(1).masked_fill(~mask[0], 1e9)
-    assert set(index[0, 0].tolist()) == set(torch.argsort(d)[:10].tolist()) and valid.all()
+    assert set(member[0, 0].nonzero()[:, 0].tolist()) == set(torch.argsort(d)[:10].tolist())
+    # Asking for more tokens than there are valid ones gives exactly the valid ones.
+    assert member.shape == (1, 1, 200)
+    assert torch.equal(nearest_to_points(tokens, mask, path, 500)[0, 0], mask[0])
+
+
+def _decoder_keys(model, batch):
+    """γ of every query of the first decoder layer, and the encoder output."""
+    with torch.no_grad():
+        enc = model.encoder(batch)
+        velocity = batch.agent_features[:, 0, -1, VELOCITY]
+        centre = model.decoder.search_centre(velocity)
+        path = model.decoder.goals_for(batch.agent_types[:, 0])[:, :, None]
+        return model.decoder.context_keys(enc, centre, path), enc
+
+
+def test_decoder_keys_are_a_set_with_a_budget_per_kind(town_batch):
+    """Every agent once (the target's token not twice), map and LiDAR each within their own
+    θ + η budget, and the keys of one kind independent of whether the other kind exists."""
+    model, batch = town_batch
+    keys, enc = _decoder_keys(model, batch)                              # (B, K, N) bool
+    a, m, cfg = enc.num_agents, enc.num_map, model.config.decoder
+    assert keys.dtype == torch.bool and keys.shape[-1] == enc.tokens.shape[1]
+    assert torch.equal(keys[..., :a], enc.mask[:, None, :a].expand_as(keys[..., :a]))
+    assert not (keys & ~enc.mask[:, None]).any()                          # never a padded token
+    assert (keys[..., a: a + m].sum(-1) <= cfg.num_motion_map_tokens
+            + cfg.num_trajectory_map_tokens).all()
+    assert (keys[..., a + m:].sum(-1) <= cfg.num_motion_lidar_tokens
+            + cfg.num_trajectory_lidar_tokens).all()
+    assert keys[..., a + m:].any()                                        # LiDAR is reached
+    # The same model without LiDAR tokens keeps exactly the same agent and map keys.
+    no_lidar = copy.deepcopy(batch)
+    no_lidar.lidar_token_mask = torch.zeros_like(batch.lidar_token_mask)
+    keys_without, _ = _decoder_keys(model, no_lidar)
+    assert torch.equal(keys_without[..., : a + m], keys[..., : a + m])
+
+
+def test_decoder_keys_equal_a_python_set_union(town_batch):
+    """The mask is the union agents ∪ θ ∪ η computed independently, key by key (tokens at
+    the same distance as the last one chosen may go either way: map polylines of the two
+    granularities can share a centre)."""
+    model, batch = town_batch
+    keys, enc = _decoder_keys(model, batch)
+    a, m, cfg = enc.num_agents, enc.num_map, model.config.decoder
+    xy = enc.positions[..., :2].double()
+    velocity = batch.agent_features[:, 0, -1, VELOCITY]
+    centre = model.decoder.search_centre(velocity).double()
+    goals = model.decoder.goals_for(batch.agent_types[:, 0]).double()
+    eps = 1e-3
+    for b in range(keys.shape[0]):
+        assert set(keys[b, 0, :a].nonzero()[:, 0].tolist()) == set(
+            enc.mask[b, :a].nonzero()[:, 0].tolist())
+        for q in (0, keys.shape[1] - 1):
+            for lo, hi, n_theta, n_eta in ((a, a + m, cfg.num_motion_map_tokens,
+                                            cfg.num_trajectory_map_tokens),
+                                           (a + m, xy.shape[1], cfg.num_motion_lidar_tokens,
+                                            cfg.num_trajectory_lidar_tokens)):
+                real = [i for i in range(lo, hi) if enc.mask[b, i]]
+                d_theta = {i: float((xy[b, i] - centre[b]).norm()) for i in real}
+                d_eta = {i: float((xy[b, i] - goals[b, q]).norm()) for i in real}
+                r_theta = sorted(d_theta.values())[min(n_theta, len(real)) - 1]
+                r_eta = sorted(d_eta.values())[min(n_eta, len(real)) - 1]
+                sure = {i for i in real if d_theta[i] < r_theta - eps or d_eta[i] < r_eta - eps}
+                maybe = {i for i in real if d_theta[i] <= r_theta + eps
+                         or d_eta[i] <= r_eta + eps}
+                got = set(keys[b, q, lo:hi].nonzero()[:, 0].add(lo).tolist())
+                assert sure <= got <= maybe, (b, q, lo, sorted(got - maybe), sorted(sure - got))
 
 
 def test_assignment_rules():
@@ -100,6 +169,19 @@ def tiny_model(sample_scene):
     return MGTR(cfg, goals), collate(scene_samples(sample_scene, cfg.inputs), cfg.inputs)
 
 
+@pytest.fixture(scope="module")
+def town_batch():
+    """An untrained tiny model and a batch of 8 sample-town targets (with LiDAR)."""
+    from mgtr_ref.io import read_scenarios
+
+    cfg = tiny()
+    scenes = read_scenarios(TOWN)[:3]
+    torch.manual_seed(0)
+    goals = torch.randn(3, cfg.decoder.num_goals, 2) * 20
+    samples = [s for scene in scenes for s in scene_samples(scene, cfg.inputs)][:8]
+    return MGTR(cfg, goals).eval(), collate(samples, cfg.inputs)
+
+
 def test_decoder_outputs_have_the_documented_shapes(tiny_model):
     model, batch = tiny_model
     model.eval()
@@ -125,19 +207,30 @@ def test_every_parameter_gets_a_gradient(tiny_model):
 
 
 def test_one_batch_can_be_overfit(tiny_model):
+    """200 steps on one batch of 4 targets: the most probable mode ends within 1 m of every
+    true endpoint, and the GMM term has fallen below a perfect 1 m fit's NLL."""
     model, batch = tiny_model
     torch.manual_seed(0)
     model = MGTR(model.config, model.decoder.goals)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
-    first = None
-    for _ in range(150):
-        loss = model.loss(batch)["total"]
-        first = loss.item() if first is None else first
+    for _ in range(200):
+        loss = model.loss(batch)
         opt.zero_grad()
-        loss.backward()
+        loss["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
-    assert loss.item() < first / 50, (first, loss.item())
+    model.eval()
+    with torch.no_grad():
+        _, dec = model(batch)
+    goals = model.decoder.goals_for(batch.agent_types[:, 0])
+    assigned = assign_modes("nearest_goal", goals, dec.trajectories[-1],
+                            batch.agent_future[:, 0], batch.agent_future_mask[:, 0])
+    assert torch.equal(dec.logits[-1].argmax(1), assigned)               # classified right
+    end = dec.trajectories[-1][torch.arange(len(assigned)), assigned, -1, :2]
+    error = (end - batch.agent_future[:, 0, -1, :2]).norm(dim=-1)
+    assert (error < 1.0).all(), error
+    # NLL of N(y | y + 1 m, σ = 1 m) per step, over 80 steps: log 2π + 1/2 = 2.34 each.
+    assert loss["gmm"].item() < 80 * 2.34, loss
 
 
 def test_ablation_rows(sample_scene):
@@ -194,3 +287,43 @@ def test_checkpoint_loading_refuses_pickled_objects(tmp_path):
     torch.save({"config": object.__new__(Predictions)}, path)
     with pytest.raises(ValueError, match="not a weights-only MGTR checkpoint"):
         load_checkpoint(path)
+
+
+def test_learning_rate_halves_four_times_from_epoch_22():
+    """Sec. IV-B as MTR reads it: 1e-4 for epochs 0-21, then halved at 22, 24, 26 and 28."""
+    from mgtr_ref.training import learning_rate
+
+    rates = [learning_rate(paper(), e) for e in range(30)]
+    assert rates[:22] == [1e-4] * 22
+    assert rates[22:] == pytest.approx([5e-5, 5e-5, 2.5e-5, 2.5e-5, 1.25e-5, 1.25e-5,
+                                        6.25e-6, 6.25e-6])
+
+
+def test_goal_rows_and_nms_radii_share_one_type_mapping():
+    """UNSET and OTHER use the vehicle goals and the vehicle NMS radius, both by one rule."""
+    from mgtr_ref.model.inference import select_modes
+    from mgtr_ref.model.intention_goals import goal_type_index
+
+    types = torch.tensor([0, 1, 2, 3, 4])
+    assert goal_type_index(types).tolist() == [0, 0, 1, 2, 0]
+    goals = torch.arange(3.0)[:, None, None].expand(3, 4, 2)
+    model = MGTR(tiny(), torch.randn(3, 8, 2))
+    model.decoder.goals = goals.clone()
+    assert model.decoder.goals_for(types)[:, 0, 0].tolist() == [0.0, 0.0, 1.0, 2.0, 0.0]
+    # Two candidates 3 m apart: the vehicle radius (5 m here) suppresses, the others (1 m) not.
+    # Candidates ending at 0, 3 and 10 m: the second pick is 10 m where the 3 m one is
+    # suppressed (radius 5 m), and 3 m where it is not (radius 1 m).
+    traj3 = torch.zeros(5, 3, 80, 7)
+    traj3[:, 1, -1, 0], traj3[:, 2, -1, 0] = 3.0, 10.0
+    logits3 = torch.tensor([[2.0, 1.0, 0.0]]).expand(5, 3)
+    xy, _ = select_modes(logits3, traj3, types, (5.0, 1.0, 1.0), 2)
+    second = xy[:, 1, -1, 0].tolist()
+    assert second == [10.0, 10.0, 3.0, 3.0, 10.0]
+
+
+def test_rows_without_lidar_build_no_lidar_parameters():
+    counts = {row: sum(p.numel() for n, p in MGTR(ablation(tiny(), row),
+                                                   torch.zeros(3, 8, 2)).named_parameters()
+                       if "lidar" in n) for row in ABLATION_ROWS}
+    assert counts["baseline"] == counts["multi_granular_map"] == 0
+    assert counts["multi_granular_lidar"] == counts["motion_aware_search"] > 0

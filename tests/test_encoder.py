@@ -127,5 +127,13 @@ def test_future_state_loss_by_hand():
     target = torch.ones(1, 2, 3, 4)
     mask = torch.tensor([[[True, True, False], [True, True, True]]])
     agents = torch.tensor([[True, False]])
-    # Only agent 0, steps 0 and 1 count; each step's L1 over 4 channels is 4.
-    assert future_state_loss(pred, target, mask, agents).item() == pytest.approx(4.0)
+    # Only agent 0, steps 0 and 1 count; each step's L1 over 4 channels is 4, summed: 8.
+    assert future_state_loss(pred, target, mask, agents).item() == pytest.approx(8.0)
+    # A second sample with two agents of 1 and 3 valid steps: (4 + 12) / 2 = 8 per agent;
+    # the mean over samples is (8 + 8) / 2, and an agent without a valid step counts for nothing.
+    pred2, target2 = torch.zeros(2, 3, 3, 4), torch.ones(2, 3, 3, 4)
+    mask2 = torch.zeros(2, 3, 3, dtype=torch.bool)
+    mask2[0, 0, :2] = True
+    mask2[1, 0, :1], mask2[1, 1, :] = True, True
+    agents2 = torch.ones(2, 3, dtype=torch.bool)
+    assert future_state_loss(pred2, target2, mask2, agents2).item() == pytest.approx(8.0)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mgtr_ref.inputs import config as input_config
-from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
+from mgtr_ref.inputs.agent_polylines import ACCELERATION, VELOCITY, agent_polylines, target_frame
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
@@ -196,3 +196,23 @@ def test_context_search_on_a_scene(sample_scene):
 def test_collate_names_an_empty_batch():
     with pytest.raises(ValueError, match="no samples"):
         collate([])
+
+
+def test_acceleration_uses_valid_pairs_only(sample_scene):
+    """A history gap gives no jump: accelerations come from valid consecutive steps, and the
+    first step of a run copies the pair that starts there."""
+    scene = copy.deepcopy(sample_scene)
+    cfg = input_config.tiny()
+    target = scene.tracks_to_predict[0].track_index
+    now = scene.current_time_index
+    first = now - cfg.history_steps + 1
+    scene.tracks.valid[target, first + 3] = False                       # a gap at step 3
+    scene.tracks.states[target, first + 3] = 0.0                        # as WOMD pads it
+    feats = agent_polylines(scene, target, cfg).features[0]              # (T_h, 30)
+    acc = feats[:, ACCELERATION]
+    assert np.abs(acc).max() < 10.0                                     # no 60-70 m/s² jump
+    np.testing.assert_allclose(acc[3], 0.0)                              # the padded step
+    np.testing.assert_allclose(acc[4], acc[5])                           # first after the gap
+    np.testing.assert_allclose(acc[0], acc[1])                           # first of the history
+    vel = feats[:, VELOCITY]
+    np.testing.assert_allclose(acc[6], (vel[6] - vel[5]) / 0.1, rtol=1e-5, atol=1e-5)

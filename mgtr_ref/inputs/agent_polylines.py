@@ -8,7 +8,9 @@ of ``T_h`` points, each with ``C_a = 30`` features in the target agent's frame (
     3-5   length, width, height
     6-7   sin, cos of the heading
     8-9   vx, vy
-    10-11 ax, ay = (v_t - v_{t-1}) / Δt   (the first step copies the second)
+    10-11 ax, ay = (v_t - v_{t-1}) / Δt   over valid pairs only (a step whose previous
+          step is invalid, the first one included, copies the pair (t, t+1); 0 if t+1 is
+          invalid too)
     12-14 object type one-hot: vehicle, pedestrian, cyclist
     15-16 is the target agent, is the self-driving car
     17-27 time-step one-hot (11)
@@ -36,6 +38,11 @@ from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.scenario import ObjectType, Scenario
 
 NUM_AGENT_FEATURES = 30  # C_a
+# Named channels of the feature table above (history features) and of the future (x, y, vx, vy).
+POSITION, SIZE, HEADING = slice(0, 3), slice(3, 6), slice(6, 8)
+VELOCITY, ACCELERATION, TYPE_ONE_HOT = slice(8, 10), slice(10, 12), slice(12, 15)
+IS_TARGET, IS_SDC, TIME_ONE_HOT, TIME, VALID = 15, 16, slice(17, 28), 28, 29
+FUTURE_POSITION, FUTURE_VELOCITY = slice(0, 2), slice(2, 4)
 _TYPES = (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)
 
 
@@ -70,6 +77,24 @@ def _select_agents(scenario: Scenario, target: int, config: InputConfig) -> np.n
     return candidates[np.argsort(dist, kind="stable")][: config.max_agents]
 
 
+def _acceleration(vel: np.ndarray, mask: np.ndarray, dt: float = 0.1) -> np.ndarray:
+    """(A, T_h, 2) velocities, (A, T_h) validity -> accelerations from valid pairs only.
+
+    ``(v_t - v_{t-1}) / Δt`` where steps t-1 and t are both valid; a step without a valid
+    previous step (the first of the history or the first after a gap) takes the value of the
+    pair (t, t+1), and 0 where step t+1 is invalid too (MTR differences across gaps, giving the
+    invalid step's zeros as a 60-70 m/s² jump)."""
+    pair = np.zeros_like(mask)
+    pair[:, 1:] = mask[:, 1:] & mask[:, :-1]                                       # (A, T_h)
+    acc = np.zeros_like(vel)
+    acc[:, 1:] = (vel[:, 1:] - vel[:, :-1]) / dt
+    acc[~pair] = 0.0
+    for t in range(vel.shape[1] - 1):  # copy the pair (t, t+1) where (t-1, t) is not one
+        fill = mask[:, t] & ~pair[:, t] & pair[:, t + 1]
+        acc[fill, t] = acc[fill, t + 1]
+    return acc
+
+
 def agent_polylines(scenario: Scenario, target: int, config: InputConfig) -> AgentPolylines:
     """P_A of Eq. (1) for one target track (see the module docstring)."""
     now, th = scenario.current_time_index, config.history_steps
@@ -78,8 +103,7 @@ def agent_polylines(scenario: Scenario, target: int, config: InputConfig) -> Age
     states = scenario.tracks.states[idx, now - th + 1: now + 1]                    # (A, T_h, 9)
     mask = scenario.tracks.valid[idx, now - th + 1: now + 1]                       # (A, T_h)
     vel = frame.vectors(states[..., 7:9])                                          # (A, T_h, 2)
-    acc = np.diff(vel, axis=1, prepend=vel[:, :1]) / 0.1
-    acc[:, 0] = acc[:, 1] if th > 1 else 0.0
+    acc = _acceleration(vel, mask)                                                 # (A, T_h, 2)
     heading = frame.headings(states[..., 6])
     types = scenario.tracks.object_types[idx]
     a = len(idx)

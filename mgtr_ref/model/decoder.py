@@ -7,24 +7,41 @@ and, afterwards, the endpoint predicted for that mode by the previous layer. Eac
 
 1. **Self-attention among the K queries** (Eq. 4): ``Q = K = F_d + PE, V = F_d``.
 2. **Cross-attention to context** (Eq. 5): ``Q = F_I + PE``, ``K = V = γ(F_e) + PE(γ(F_e))``
-   over the encoder's tokens (future-aware agents, map, LiDAR) chosen by (Eq. 6)
+   over the encoder's tokens. The keys of each query (``context_keys``) are a set, kept as a
+   boolean mask over the ``N`` encoder tokens, so that no token can be counted twice:
 
-   * ``θ``: the motion-aware search, the ``num_motion_tokens`` tokens nearest to the agent's
-     search centre ``τ v`` (its frame), shared by all queries;
-   * ``η``: the trajectory-aware search, for each query the ``num_trajectory_tokens`` tokens
-     nearest to the trajectory this mode predicted at the previous layer (the goal, at layer 1).
+   * **every agent token** (future-aware, the target's own included), as MTR's decoder
+     attends to all agents;
+   * for map tokens and, separately, for LiDAR tokens, the union (Eq. 6) of
+     ``θ``, the motion-aware search: the ``num_motion_*_tokens`` tokens of that kind nearest to
+     the agent's search centre ``τ v`` (its frame), shared by all queries, and
+     ``η``, the trajectory-aware search: for each query the ``num_trajectory_*_tokens``
+     tokens of that kind nearest to the trajectory this mode predicted at the previous layer
+     (the goal, at layer 1).
 
-   The target agent's own token always takes part, and a token in both sets counts once.
+   Each kind has its own budget, so adding LiDAR tokens adds context instead of pushing map
+   and agent tokens out of a shared one.
 3. A feed-forward fusion of the query with the target agent's token (as MTR), post-norm.
-4. **GMM heads** (Eq. 7): ``p = MLP(F_d) ∈ R^K`` and ``T_target = MLP(F_d) ∈ R^{K×T×7}``:
-   ``μx, μy, log σx, log σy, ρ, vx, vy`` per step, in the agent's frame.
+4. **GMM heads** (Eq. 7): ``p = MLP(F_d) ∈ R^K`` and ``T_target ∈ R^{K×T×7}``:
+   ``μx, μy, log σx, log σy, ρ, vx, vy`` per step, in the agent's frame. The means are
+   **anchored** on the query position ``q`` (the goal, then the previous endpoint):
+
+   .. math:: \\mu_t = \\tfrac{t}{T}\\, q + \\Delta\\mu_t, \\qquad \\Delta\\mu = \\mathrm{MLP}(F_d)
+
+   so that at initialisation each mode runs at constant speed towards its own query position
+   and the head learns a residual of metres, not the 40 m of a long path (see deviations).
 
 The query positional embedding is learned: an MLP of the sine encoding of the query position.
+The query position and the path of ``η`` come from the previous layer **detached**: each
+layer is supervised on its own (deep supervision) and refines an anchor it does not move.
 
-Deviations from the paper: the target-token fusion in step 3, the always-present target
-token, and the search sizes follow MTR (256 + 128 tokens); the paper gives no numbers. The
-first layer has no self-attention: its queries' content is zero (``F_d^0 = 0``), so Eq. (4)
-would attend over zero values and add only a constant. One width ``C_dec = C`` (MTR: 512).
+Deviations from the paper (``book/deviations.md``): the target-token fusion in step 3 and the
+all-agents keys follow MTR; the search sizes are MTR's for the map (256 + 128) and ours for
+LiDAR; the paper gives no numbers. The first layer has no self-attention: its queries'
+content is zero (``F_d^0 = 0``), so Eq. (4) would attend over zero values and add only a
+constant. One width ``C_dec = C`` (MTR: 512). The anchored means (the paper and MTR regress
+``μ`` directly; a direct head did not fit its own training scenes, ``tests/test_overfit.py``)
+and the detached query positions (MTR keeps their gradient) are ours.
 """
 from __future__ import annotations
 
@@ -33,12 +50,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mgtr_ref.model.attention import masked_attention, merge_heads, split_heads
 from mgtr_ref.model.encoder import EncoderOutput
-from mgtr_ref.model.local_attention import gather_tokens
+from mgtr_ref.model.intention_goals import goal_type_index
 from mgtr_ref.model.polyline_encoder import mlp
 from mgtr_ref.model.positional_encoding import sine_encoding
 
 GMM_CHANNELS = 7  # μx, μy, log σx, log σy, ρ, vx, vy
+MEAN, LOG_SIGMA, RHO, VELOCITY = slice(0, 2), slice(2, 4), 4, slice(5, 7)  # GMM channels
 
 
 @dataclass(frozen=True)
@@ -50,8 +69,10 @@ class DecoderConfig:
     num_heads: int = 8              # (MTR)
     ffn_dim: int = 1024             # (MTR uses 4 d)
     dropout: float = 0.1            # (MTR)
-    num_motion_tokens: int = 256    # |θ|, tokens near the motion-aware centre (MTR: 256 base)
-    num_trajectory_tokens: int = 128  # |η| per query, near its predicted path (MTR: 128)
+    num_motion_map_tokens: int = 256      # |θ| of map tokens near τ v (MTR: 256 base)
+    num_trajectory_map_tokens: int = 128  # |η| of map tokens per query (MTR: 128)
+    num_motion_lidar_tokens: int = 128    # |θ| of LiDAR tokens (ours: half of Ñ_l = 256)
+    num_trajectory_lidar_tokens: int = 64  # |η| of LiDAR tokens per query (ours: Ñ_l / 4)
     trajectory_stride: int = 10     # waypoints of the predicted path used by η (every 1 s)
     future_steps: int = 80          # T
     num_modes: int = 6              # trajectories kept by NMS (the challenge's 6)
@@ -67,16 +88,24 @@ class DecoderOutput:
     query_positions: list[torch.Tensor]  # (B, K, 2) query position each layer started from
 
 
-def nearest_to_points(token_xy, token_mask, points, count: int):
-    """Tokens nearest to any of ``points`` (the trajectory-aware search η).
+def nearest_to_points(token_xy, token_mask, points, count: int) -> torch.Tensor:
+    """Membership mask of the ``count`` valid tokens nearest to any of ``points`` (θ, η).
 
-    token_xy (B, N, 2), token_mask (B, N), points (B, K, W, 2) -> index, valid (B, K, S)."""
-    d = torch.cdist(points.flatten(1, 2), token_xy)                        # (B, K*W, N)
-    d = d.view(points.shape[0], points.shape[1], points.shape[2], -1).amin(2)  # (B, K, N)
+    token_xy (B, N, 2), token_mask (B, N), points (B, Q, W, 2) -> (B, Q, N) bool."""
+    b, q, w, _ = points.shape
+    d = torch.cdist(points.flatten(1, 2), token_xy).view(b, q, w, -1).amin(2)  # (B, Q, N)
     d = d.masked_fill(~token_mask[:, None], float("inf"))
-    count = min(count, token_xy.shape[1])
-    dist, index = d.topk(count, largest=False, sorted=False)
-    return index, torch.isfinite(dist)
+    dist, index = d.topk(min(count, token_xy.shape[1]), largest=False, sorted=False)
+    member = torch.zeros_like(d, dtype=torch.bool)
+    return member.scatter_(2, index, torch.isfinite(dist))
+
+
+def _logit_head(d: int) -> nn.Sequential:
+    """MLP([d, d, 1]) without the last bias: a bias shared by the K logits cancels in their
+    softmax, so it would never get a gradient."""
+    head = mlp([d, d, 1], final_activation=False)
+    head[-1] = nn.Linear(d, 1, bias=False)
+    return head
 
 
 class DecoderLayer(nn.Module):
@@ -88,35 +117,29 @@ class DecoderLayer(nn.Module):
                           nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True))
         self.cross_q, self.cross_k, self.cross_v = (nn.Linear(d, d) for _ in range(3))
         self.cross_o = nn.Linear(d, d)
-        self.h, self.dh = heads, d // heads
+        self.h = heads
         self.fuse = mlp([2 * d, ffn, d], final_activation=False)
         self.norms = nn.ModuleList(nn.LayerNorm(d) if i or not first else nn.Identity()
                                    for i in range(3))
         self.drop = nn.Dropout(dropout)
 
-    def cross_attention(self, query, context, index, key_valid):
-        """query (B, K, C); context (B, N, C) = γ's candidates with their PE; index and
-        key_valid (B, K, S) choose each query's keys -> (B, K, C)."""
-        b, k, s = index.shape
-        c = query.shape[-1]
-        q = self.cross_q(query).view(b, k, self.h, 1, self.dh)
-        kk = gather_tokens(self.cross_k(context), index)                      # (B, K, S, C)
-        v = gather_tokens(self.cross_v(context), index)
-        kk = kk.view(b, k, s, self.h, self.dh).transpose(2, 3)              # (B, K, h, S, dh)
-        v = v.view(b, k, s, self.h, self.dh).transpose(2, 3)
-        scores = (q @ kk.transpose(-1, -2)) / self.dh ** 0.5                # (B, K, h, 1, S)
-        scores = scores.masked_fill(~key_valid[:, :, None, None, :], float("-inf"))
-        weights = self.drop(torch.softmax(scores, -1).nan_to_num(0.0))
-        return self.cross_o((weights @ v).reshape(b, k, c))
+    def cross_attention(self, query, context, keys):
+        """query (B, K, C); context (B, N, C) encoder tokens with their PE; keys (B, K, N)
+        bool, each query's γ -> (B, K, C)."""
+        q = split_heads(self.cross_q(query), self.h)                        # (B, h, K, dh)
+        k = split_heads(self.cross_k(context), self.h)                      # (B, h, N, dh)
+        v = split_heads(self.cross_v(context), self.h)
+        out = masked_attention(q, k, v, keys[:, None], self.drop)           # (B, h, K, dh)
+        return self.cross_o(merge_heads(out))
 
-    def forward(self, content, query_pe, context, index, key_valid, target_token):
+    def forward(self, content, query_pe, context, keys, target_token):
         if self.self_attn is None:   # first layer: F_d^0 = 0, so V = 0 and Eq. (4) adds nothing
             f_i = content
         else:
             x = content + query_pe                                          # Eq. (4)
             attended, _ = self.self_attn(x, x, content, need_weights=False)
             f_i = self.norms[0](content + self.drop(attended))
-        cross = self.cross_attention(f_i + query_pe, context, index, key_valid)  # Eq. (5)
+        cross = self.cross_attention(f_i + query_pe, context, keys)         # Eq. (5)
         f_c = self.norms[1](f_i + self.drop(cross))
         fused = self.fuse(torch.cat([f_c, target_token[:, None].expand_as(f_c)], -1))
         return self.norms[2](f_c + self.drop(fused))
@@ -135,61 +158,62 @@ class MGTRDecoder(nn.Module):
         self.layers = nn.ModuleList(DecoderLayer(d, config.num_heads, config.ffn_dim,
                                                  config.dropout, first=i == 0)
                                     for i in range(config.num_layers))
-        self.cls_heads = nn.ModuleList(mlp([d, d, 1], final_activation=False)
-                                       for _ in range(config.num_layers))
+        self.cls_heads = nn.ModuleList(_logit_head(d) for _ in range(config.num_layers))
         self.reg_heads = nn.ModuleList(mlp([d, d, config.future_steps * GMM_CHANNELS],
                                            final_activation=False)
                                        for _ in range(config.num_layers))
+        t = config.future_steps
+        self.register_buffer("anchor_fraction", torch.arange(1, t + 1) / t, persistent=False)
 
     def goals_for(self, target_types: torch.Tensor) -> torch.Tensor:
         """(B,) ObjectType -> (B, K, 2) goals (vehicle goals for other types)."""
-        index = (target_types - 1).clamp(0, 2)
-        index = torch.where((target_types >= 1) & (target_types <= 3), index, 0)
-        return self.goals[index]
+        return self.goals[goal_type_index(target_types)]
 
-    def _motion_set(self, positions, mask, target_velocity):
-        """θ: (B, S_θ) tokens nearest the search centre (the agent's frame)."""
+    def search_centre(self, target_velocity: torch.Tensor) -> torch.Tensor:
+        """(B, 2) centre of θ in the agent's frame: ``τ v`` or MTR's fixed offset."""
         if self.fixed_offset is not None:
-            centre = positions.new_tensor(self.fixed_offset).expand(positions.shape[0], 2)
-        else:
-            centre = self.search_horizon * target_velocity                 # (B, 2)
-        index, valid = nearest_to_points(positions[..., :2], mask, centre[:, None, None],
-                                         self.config.num_motion_tokens)
-        return index[:, 0], valid[:, 0]
+            return target_velocity.new_tensor(self.fixed_offset).expand_as(target_velocity)
+        return self.search_horizon * target_velocity
 
-    def _context(self, positions, mask, theta, theta_valid, path):
-        """γ = η ∪ θ ∪ {target}: (B, K, S) indices and validity for queries on ``path``."""
+    def context_keys(self, enc: EncoderOutput, centre, path) -> torch.Tensor:
+        """γ of every query as a (B, K, N) key mask: all agents, and per kind θ ∪ η.
+
+        centre (B, 2) of θ; path (B, K, W, 2) waypoints of each query for η."""
+        cfg, a, m = self.config, enc.num_agents, enc.num_map
+        xy, mask = enc.positions[..., :2], enc.mask                          # (B, N, 2), (B, N)
         b, k = path.shape[:2]
-        eta, eta_valid = nearest_to_points(positions[..., :2], mask, path,
-                                           self.config.num_trajectory_tokens)  # (B, K, S_η)
-        member = torch.zeros_like(mask)
-        member.scatter_(1, theta, theta_valid)
-        member[:, 0] = True                                                # the target's token
-        eta_valid = eta_valid & ~torch.gather(member, 1, eta.flatten(1)).view_as(eta)
-        zeros = torch.zeros(b, k, 1, dtype=torch.long, device=path.device)
-        index = torch.cat([zeros, theta[:, None].expand(-1, k, -1), eta], -1)
-        valid = torch.cat([mask[:, :1, None].expand(-1, k, 1),
-                           theta_valid[:, None].expand(-1, k, -1), eta_valid], -1)
-        return index, valid
+        parts = [mask[:, None, :a].expand(b, k, a)]                          # every agent
+        for kind, (lo, hi) in (("map", (a, a + m)), ("lidar", (a + m, xy.shape[1]))):
+            if hi == lo:
+                continue
+            n_theta = getattr(cfg, f"num_motion_{kind}_tokens")
+            n_eta = getattr(cfg, f"num_trajectory_{kind}_tokens")
+            theta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], centre[:, None, None],
+                                      n_theta)                                # (B, 1, n)
+            eta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], path, n_eta)  # (B, K, n)
+            parts.append(theta | eta)                                        # Eq. (6)
+        return torch.cat(parts, -1)                                          # (B, K, N)
 
     def forward(self, enc: EncoderOutput, target_types, target_velocity) -> DecoderOutput:
         """enc: the encoder's output; target_types (B,); target_velocity (B, 2) agent frame."""
         cfg = self.config
         tokens = torch.cat([enc.agent_tokens, enc.tokens[:, enc.num_agents:]], 1)  # F_e
         context = tokens + sine_encoding(enc.positions[..., :2], tokens.shape[-1])  # + PE
-        theta, theta_valid = self._motion_set(enc.positions, enc.mask, target_velocity)
+        centre = self.search_centre(target_velocity)                       # θ's centre (B, 2)
         position = self.goals_for(target_types)                            # (B, K, 2)
         path = position[:, :, None]                                        # (B, K, 1, 2)
         content = torch.zeros_like(position[..., :1].expand(-1, -1, tokens.shape[-1]))
         out = DecoderOutput([], [], [])
         for layer, cls, reg in zip(self.layers, self.cls_heads, self.reg_heads, strict=True):
-            index, valid = self._context(enc.positions, enc.mask, theta, theta_valid, path)
+            keys = self.context_keys(enc, centre, path)                     # γ (B, K, N)
             pe = self.query_pe(sine_encoding(position, tokens.shape[-1]))    # (B, K, C)
-            content = layer(content, pe, context, index, valid, enc.agent_tokens[:, 0])
+            content = layer(content, pe, context, keys, enc.agent_tokens[:, 0])
             gmm = reg(content).view(*content.shape[:2], cfg.future_steps, GMM_CHANNELS)
+            anchor = self.anchor_fraction[:, None] * position[:, :, None]   # (B, K, T, 2)
+            gmm = torch.cat([gmm[..., MEAN] + anchor, gmm[..., 2:]], -1)     # μ_t = t/T q + Δμ
             out.logits.append(cls(content)[..., 0])
             out.trajectories.append(gmm)
             out.query_positions.append(position)
-            waypoints = gmm[:, :, cfg.trajectory_stride - 1:: cfg.trajectory_stride, :2]
-            path, position = waypoints.detach(), gmm[:, :, -1, :2].detach()  # next layer's
+            waypoints = gmm[:, :, cfg.trajectory_stride - 1:: cfg.trajectory_stride, MEAN]
+            path, position = waypoints.detach(), gmm[:, :, -1, MEAN].detach()  # next layer's
         return out

@@ -69,9 +69,9 @@ class MGTREncoder(nn.Module):
         self.map_encoders = nn.ModuleList(
             PolylineEncoder(NUM_MAP_FEATURES, config.map_hidden, d, config.map_pre_layers)
             for _ in range(inputs.num_map_granularities))
-        self.lidar_mlps = nn.ModuleList(
+        self.lidar_mlps = nn.ModuleList(  # built only for rows that use LiDAR tokens
             mlp([NUM_VOXEL_FEATURES, config.lidar_hidden, d], final_activation=False)
-            for _ in range(inputs.num_lidar_granularities))
+            for _ in range(inputs.num_lidar_granularities if config.use_lidar else 0))
         self.layers = nn.ModuleList(
             LocalAttentionLayer(d, config.num_heads, config.ffn_dim, config.dropout)
             for _ in range(config.num_layers))

@@ -8,10 +8,12 @@ every agent from its token,
 as offsets from the agent's current position (target frame). The predicted future is encoded
 by a polyline encoder (its points: x, y, vx, vy and the time t/T) and fused with the agent
 token by an MLP, giving the future-aware agent token the decoder reads. ``future_state_loss``
-is the L1 auxiliary loss against the ground truth (Sec. III-D), over valid steps of valid agents.
+is the L1 auxiliary loss against the ground truth (Sec. III-D): summed over the valid steps of
+each agent, averaged over agents (MTR's normalisation of its dense future loss).
 
 Deviations from the paper: the fusion replaces the agent token by MLP([F_A, F_future]), as in
-MTR; the paper says "fused" without the form.
+MTR; the paper says "fused" without the form. The loss is the paper's L1 (MTR uses a one-mode
+GMM NLL plus L1 on velocity), with MTR's sum over steps.
 """
 from __future__ import annotations
 
@@ -45,7 +47,14 @@ class FutureStateEnhancement(nn.Module):
 
 
 def future_state_loss(future, target, target_mask, agent_mask) -> torch.Tensor:
-    """L1 between predicted (B, A, T, 4) and true futures over valid steps of valid agents."""
+    """L1 between predicted (B, A, T, 4) and true futures, normalised as MTR's dense loss.
+
+    Summed over the 4 channels and the valid steps of each agent (as ``L_GMM`` and the
+    velocity term sum over steps), averaged over the sample's agents with a valid future,
+    then over the samples that have one."""
     valid = (target_mask & agent_mask[..., None]).float()                   # (B, A, T)
-    per_step = (future - target).abs().sum(-1)                              # (B, A, T)
-    return (per_step * valid).sum() / valid.sum().clamp(min=1.0)
+    per_agent = ((future - target).abs().sum(-1) * valid).sum(-1)           # (B, A)
+    has = (valid.sum(-1) > 0).float()                                       # (B, A)
+    per_sample = (per_agent * has).sum(1) / has.sum(1).clamp(min=1.0)      # (B,)
+    samples = (has.sum(1) > 0).float()
+    return (per_sample * samples).sum() / samples.sum().clamp(min=1.0)

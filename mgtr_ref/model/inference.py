@@ -9,11 +9,15 @@ are renormalised to sum to 1, and the means ``μ`` are moved from the agent's fr
 world frame.
 
 Deviations from the paper: renormalising the 6 probabilities (MTR does it in its evaluation
-script); the threshold (2.5 m, MTR's) is a config field per agent type.
+script); the threshold (2.5 m, MTR's) is a config field per agent type (UNSET and OTHER
+use the vehicle radius, as they use the vehicle goals: ``goal_type_index``).
 """
 from __future__ import annotations
 
 import torch
+
+from mgtr_ref.model.decoder import MEAN
+from mgtr_ref.model.intention_goals import goal_type_index
 
 
 def nms(probs: torch.Tensor, endpoints: torch.Tensor, threshold: torch.Tensor,
@@ -48,8 +52,8 @@ def select_modes(logits, trajectories, target_types, nms_distance, num_modes: in
     """(B, K), (B, K, T, 7) -> (B, M, T, 2) agent-frame means and (B, M) probabilities."""
     probs = torch.softmax(logits, -1)
     table = torch.tensor(nms_distance, device=logits.device)
-    threshold = table[(target_types - 1).clamp(0, 2)]
-    picks = nms(probs, trajectories[:, :, -1, :2], threshold, min(num_modes, probs.shape[1]))
+    threshold = table[goal_type_index(target_types)]                      # (B,)
+    picks = nms(probs, trajectories[:, :, -1, MEAN], threshold, min(num_modes, probs.shape[1]))
     rows = torch.arange(len(picks), device=picks.device)[:, None]
     chosen = probs[rows, picks]
-    return trajectories[rows, picks, :, :2], chosen / chosen.sum(1, keepdim=True)
+    return trajectories[rows, picks, :, MEAN], chosen / chosen.sum(1, keepdim=True)

@@ -20,13 +20,20 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
-from sklearn.cluster import KMeans
 
 from mgtr_ref.inputs.agent_polylines import target_frame
 from mgtr_ref.scenario import ObjectType, Scenario
 from mgtr_ref.utils import read_npz
 
 GOAL_TYPES = (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)
+
+
+def goal_type_index(object_types):
+    """ObjectType -> row of the per-type tables (goals, NMS radii): vehicle 0, pedestrian 1,
+    cyclist 2; UNSET and OTHER use the vehicle row. Works on NumPy arrays and torch tensors."""
+    pedestrian = object_types == int(ObjectType.PEDESTRIAN)
+    cyclist = object_types == int(ObjectType.CYCLIST)
+    return pedestrian * 1 + cyclist * 2
 
 
 def endpoints_by_type(scenarios: Iterable[Scenario], horizon: int = 80) -> dict[int, np.ndarray]:
@@ -44,6 +51,8 @@ def endpoints_by_type(scenarios: Iterable[Scenario], horizon: int = 80) -> dict[
 
 
 def _kmeans(points: np.ndarray, k: int, seed: int) -> np.ndarray:
+    from sklearn.cluster import KMeans  # imported here: the model needs only goal_type_index
+
     model = KMeans(n_clusters=k, n_init=10, random_state=seed).fit(points)
     centres = model.cluster_centers_
     return centres[np.lexsort((centres[:, 1], centres[:, 0]))]             # stable order

@@ -21,10 +21,11 @@ Deviations from the paper: MTR's k = 16 becomes the paper's k = 32; all else as 
 """
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
+
+from mgtr_ref.model.attention import (attention_weights, masked_attention, merge_heads,
+                                      split_heads)
 
 
 def knn(positions: torch.Tensor, mask: torch.Tensor, k: int, chunk: int = 1024):
@@ -88,11 +89,9 @@ class LocalAttentionLayer(nn.Module):
         rows = (index[:, None] + offset).reshape(-1)                          # (B·h·c·k,)
         keys = k_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)    # κ(K)
         values = v_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)  # κ(V)
-        scores = q[..., None, :] @ keys.transpose(-1, -2) / math.sqrt(self.dh)  # (B,h,c,1,k)
-        scores = scores.masked_fill(~valid[:, None, :, None, :], float("-inf"))
-        weights = torch.softmax(scores, -1).nan_to_num(0.0)                 # all-masked rows -> 0
-        out = self.drop(weights) @ values                                    # (B, h, c, 1, dh)
-        return out.squeeze(-2).transpose(1, 2).reshape(b, c, -1)
+        out = masked_attention(q[..., None, :], keys, values, valid[:, None, :, None, :],
+                               self.drop)                                     # (B, h, c, 1, dh)
+        return merge_heads(out.squeeze(-2))                                   # (B, c, C)
 
     def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
         """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
@@ -100,7 +99,7 @@ class LocalAttentionLayer(nn.Module):
         Queries are processed ``chunk`` at a time, so that the gathered neighbourhoods take
         O(chunk·k·C) memory at once."""
         b, n, _ = x.shape
-        q = self.q(x + pe).view(b, n, self.h, self.dh).transpose(1, 2)   # Q = F + PE(F)
+        q = split_heads(self.q(x + pe), self.h)                          # Q = F + PE(F)
         k_rows, v_rows = self._heads(self.k(x + pe)), self._heads(self.v(x))  # K, V before κ
         attended = torch.cat([self._attend(q[:, :, s: s + chunk], k_rows, v_rows,
                                            index[:, s: s + chunk], valid[:, s: s + chunk], n)
@@ -110,11 +109,11 @@ class LocalAttentionLayer(nn.Module):
     def attention_weights(self, x, pe, index, valid) -> torch.Tensor:
         """(B, N, heads, k) attention of every token over its neighbours (for pictures)."""
         b, n, _ = x.shape
-        q = self.q(x + pe).view(b, n, self.h, self.dh)                      # (B, N, h, dh)
+        q = split_heads(self.q(x + pe), self.h)                              # (B, h, N, dh)
         keys = gather_tokens(self.k(x + pe), index).view(b, n, -1, self.h, self.dh)
-        scores = (keys * q[:, :, None]).sum(-1) / math.sqrt(self.dh)        # (B, N, k, h)
-        scores = scores.masked_fill(~valid[..., None], float("-inf")).transpose(2, 3)
-        return torch.softmax(scores, -1).nan_to_num(0.0)
+        keys = keys.permute(0, 3, 1, 2, 4)                                   # (B, h, N, k, dh)
+        w = attention_weights(q[..., None, :], keys, valid[:, None, :, None, :])  # (B,h,N,1,k)
+        return w.squeeze(-2).transpose(1, 2)
 
 
 def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
@@ -126,14 +125,10 @@ def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.
 
 def dense_attention(layer: LocalAttentionLayer, x, pe, token_mask, allowed=None):
     """The same layer computed densely, O(N²): over ``allowed`` pairs, or all valid tokens."""
-    b, n, c = x.shape
     if allowed is None:
         allowed = token_mask[:, None, :] & token_mask[:, :, None]
-    q = layer.q(x + pe).view(b, n, layer.h, layer.dh).transpose(1, 2)      # (B, h, N, dh)
-    k = layer.k(x + pe).view(b, n, layer.h, layer.dh).transpose(1, 2)
-    v = layer.v(x).view(b, n, layer.h, layer.dh).transpose(1, 2)
-    scores = q @ k.transpose(-1, -2) / math.sqrt(layer.dh)                  # (B, h, N, N)
-    scores = scores.masked_fill(~allowed[:, None], float("-inf"))
-    weights = torch.softmax(scores, -1).nan_to_num(0.0)
-    attended = (layer.drop(weights) @ v).transpose(1, 2).reshape(b, n, c)
+    q = split_heads(layer.q(x + pe), layer.h)                               # (B, h, N, dh)
+    k = split_heads(layer.k(x + pe), layer.h)
+    v = split_heads(layer.v(x), layer.h)
+    attended = merge_heads(masked_attention(q, k, v, allowed[:, None], layer.drop))  # (B,N,C)
     return layer._finish(x, attended, token_mask)

@@ -1,4 +1,11 @@
-"""Training losses (paper Sec. III-D): L_aux + Σ_layers (L_GMM + L_vel + L_cls), hard assignment.
+"""Training losses (paper Sec. III-D): L_aux + mean over layers of (L_GMM + L_vel + L_cls).
+
+.. math::
+    \\mathcal L = w_{aux}\\mathcal L_{aux} + \\frac1{J}\\sum_{j=1}^{J}\\big(w_{GMM}
+        \\mathcal L_{GMM}^j + w_{vel}\\mathcal L_{vel}^j + w_{cls}\\mathcal L_{cls}^j\\big)
+
+over the ``J`` decoder layers (deep supervision), each term averaged over the samples of the
+batch whose target has a valid future step.
 
 * ``L_GMM``: negative log-likelihood of the target's true positions under the bivariate
   Gaussian of **one** mode per sample (hard assignment), summed over valid steps:
@@ -12,14 +19,15 @@
   with ``log σ`` clipped to [-1.609, 5] (σ from 0.2 m to 148 m) and ``ρ`` to [-0.5, 0.5], as MTR.
 * ``L_vel``: L1 of that mode's velocities (MTR; weight 0.5).
 * ``L_cls``: cross-entropy of the logits ``p`` with the assigned mode as the class.
-* ``L_aux``: the L1 future-state loss of all agents (``future_state.future_state_loss``).
+* ``L_aux``: the L1 future-state loss of all agents, summed over steps like ``L_GMM`` and
+  ``L_vel`` (``future_state.future_state_loss``).
 
 The assigned mode: the paper "selects the best matching mode" citing MTR, whose code picks the
 **intention goal nearest to the true endpoint** (``assignment="nearest_goal"``, our default: the
 query then always learns the same region of the goal set, and the assignment does not chase the
 network's own early, random outputs). ``assignment="best_mode"`` picks the mode whose predicted
 trajectory has the smallest mean error, per layer. Every layer is supervised (deep supervision),
-the layer losses averaged.
+the layer losses averaged (as MTR; the sum would weigh the decoder 6 times the auxiliary loss).
 
 Deviations from the paper: the weights and clipping are MTR's; we keep the ``log 2π`` constant,
 so the GMM term is a true NLL (MTR drops it).
@@ -31,8 +39,9 @@ from dataclasses import dataclass
 
 import torch
 
+from mgtr_ref.inputs.agent_polylines import FUTURE_POSITION, FUTURE_VELOCITY
 from mgtr_ref.inputs.sample import Batch
-from mgtr_ref.model.decoder import DecoderOutput
+from mgtr_ref.model.decoder import LOG_SIGMA, MEAN, RHO, VELOCITY, DecoderOutput
 from mgtr_ref.model.encoder import EncoderOutput
 from mgtr_ref.model.future_state import future_state_loss
 
@@ -60,11 +69,10 @@ def gmm_nll(params: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> t
     """NLL of a bivariate Gaussian per step, summed over valid steps.
 
     params (..., T, >=5): μx, μy, log σx, log σy, ρ; target (..., T, 2); mask (..., T) -> (...,)."""
-    log_sx = params[..., 2].clamp(*LOG_SIGMA_RANGE)
-    log_sy = params[..., 3].clamp(*LOG_SIGMA_RANGE)
-    rho = params[..., 4].clamp(*RHO_RANGE)
-    dx = (target[..., 0] - params[..., 0]) / log_sx.exp()
-    dy = (target[..., 1] - params[..., 1]) / log_sy.exp()
+    log_sx, log_sy = params[..., LOG_SIGMA].clamp(*LOG_SIGMA_RANGE).unbind(-1)
+    rho = params[..., RHO].clamp(*RHO_RANGE)
+    dx, dy = (target - params[..., MEAN]).unbind(-1)
+    dx, dy = dx / log_sx.exp(), dy / log_sy.exp()
     one_minus = 1 - rho ** 2
     nll = (math.log(2 * math.pi) + log_sx + log_sy + 0.5 * torch.log(one_minus)
            + 0.5 / one_minus * (dx ** 2 + dy ** 2 - 2 * rho * dx * dy))
@@ -75,7 +83,7 @@ def final_valid_positions(future: torch.Tensor, mask: torch.Tensor) -> torch.Ten
     """(B, T, 4), (B, T) -> (B, 2) the last valid true position (0 where none)."""
     t = torch.arange(mask.shape[1], device=mask.device)
     last = torch.where(mask, t, -1).amax(1).clamp(min=0)                  # (B,)
-    return future[torch.arange(len(last)), last, :2]
+    return future[torch.arange(len(last)), last, FUTURE_POSITION]
 
 
 def assign_modes(rule: str, goals, trajectory, future, mask) -> torch.Tensor:
@@ -83,7 +91,8 @@ def assign_modes(rule: str, goals, trajectory, future, mask) -> torch.Tensor:
     if rule == "nearest_goal":
         end = final_valid_positions(future, mask)                          # (B, 2)
         return torch.linalg.norm(goals - end[:, None], dim=-1).argmin(1)
-    error = torch.linalg.norm(trajectory[..., :2] - future[:, None, :, :2], dim=-1)  # (B,K,T)
+    error = torch.linalg.norm(trajectory[..., MEAN] - future[:, None, :, FUTURE_POSITION],
+                              dim=-1)                                            # (B, K, T)
     ade = (error * mask[:, None]).sum(-1) / mask.sum(-1, keepdim=True).clamp(min=1)
     return ade.argmin(1)
 
@@ -100,8 +109,9 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
         mode = assign_modes(config.assignment, goals, trajectory.detach(), future,
                             mask.bool())                                    # (B,)
         chosen = trajectory[torch.arange(len(mode)), mode]                 # (B, T, 7)
-        gmm = gmm_nll(chosen, future[..., :2], mask)
-        vel = ((chosen[..., 5:7] - future[..., 2:4]).abs().sum(-1) * mask).sum(-1)
+        gmm = gmm_nll(chosen, future[..., FUTURE_POSITION], mask)
+        vel = ((chosen[..., VELOCITY] - future[..., FUTURE_VELOCITY]).abs().sum(-1) * mask
+               ).sum(-1)
         cls = torch.nn.functional.cross_entropy(logits, mode, reduction="none")
         for name, value in (("gmm", gmm), ("velocity", vel), ("cls", cls)):
             parts[name] = parts[name] + (value * has_future).sum() / denom / len(dec.logits)

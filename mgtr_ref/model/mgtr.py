@@ -3,7 +3,8 @@
 ``MGTRConfig`` gathers every component's frozen config; ``paper()``, ``laptop()`` and
 ``tiny()`` are its presets (``paper`` holds the paper's stated hyperparameters: 6 + 6 layers,
 Ñ_m = 768, Ñ_l = 256, k = 32, 64 goals, batch 10, AdamW 1e-4, 30 epochs, learning rate halved
-every two epochs after epoch 20). ``ablation(config, row)`` gives the four rows of Table III.
+every two epochs after epoch 20: at epochs 22, 24, 26, 28 as MTR reads it).
+``ablation(config, row)`` gives the four rows of Table III.
 ``MGTR.forward`` returns the encoder's and decoder's outputs; ``loss`` the training loss;
 ``predict`` the project's ``Predictions`` in the world frame.
 
@@ -18,6 +19,7 @@ import torch
 from torch import nn
 
 from mgtr_ref.inputs import config as input_presets
+from mgtr_ref.inputs.agent_polylines import VELOCITY
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.sample import Batch
 from mgtr_ref.model import config as encoder_presets
@@ -37,7 +39,7 @@ class TrainConfig:
     learning_rate: float = 1e-4      # AdamW (Sec. IV-B)
     weight_decay: float = 0.01       # (AdamW default; not given)
     epochs: int = 30                 # (Sec. IV-B)
-    decay_start_epoch: int = 20      # halve the rate every 2 epochs after epoch 20 (Sec. IV-B)
+    decay_start_epoch: int = 20      # halve every 2 epochs after 20: at 22, 24, ... (Sec. IV-B)
     decay_every: int = 2
     decay_factor: float = 0.5
     grad_clip: float = 10.0          # max gradient norm (ours; MTR clips too)
@@ -74,8 +76,10 @@ def paper() -> MGTRConfig:
 def laptop() -> MGTRConfig:
     return MGTRConfig(inputs=input_presets.laptop(), encoder=encoder_presets.laptop(),
                       decoder=DecoderConfig(num_goals=32, num_layers=4, num_heads=4,
-                                            ffn_dim=256, num_motion_tokens=96,
-                                            num_trajectory_tokens=48),
+                                            ffn_dim=256, num_motion_map_tokens=96,
+                                            num_trajectory_map_tokens=48,
+                                            num_motion_lidar_tokens=48,
+                                            num_trajectory_lidar_tokens=24),
                       train=TrainConfig(batch_size=16, learning_rate=5e-4, epochs=20,
                                         decay_start_epoch=12))
 
@@ -83,8 +87,10 @@ def laptop() -> MGTRConfig:
 def tiny() -> MGTRConfig:
     return MGTRConfig(inputs=input_presets.tiny(), encoder=encoder_presets.tiny(),
                       decoder=DecoderConfig(num_goals=8, num_layers=2, num_heads=4, ffn_dim=64,
-                                            dropout=0.0, num_motion_tokens=24,
-                                            num_trajectory_tokens=12),
+                                            dropout=0.0, num_motion_map_tokens=24,
+                                            num_trajectory_map_tokens=12,
+                                            num_motion_lidar_tokens=12,
+                                            num_trajectory_lidar_tokens=6),
                       train=TrainConfig(batch_size=4, learning_rate=3e-3, epochs=150,
                                         decay_start_epoch=120, decay_every=10))
 
@@ -122,7 +128,7 @@ class MGTR(nn.Module):
 
     def forward(self, batch: Batch):
         enc = self.encoder(batch)
-        velocity = batch.agent_features[:, 0, -1, 8:10]                    # target's, own frame
+        velocity = batch.agent_features[:, 0, -1, VELOCITY]                # target's, own frame
         dec = self.decoder(enc, batch.agent_types[:, 0], velocity)
         return enc, dec
 

@@ -1,0 +1,43 @@
+"""The model fits what it sees: the ``tiny`` preset trained on the three hand-made scenes and
+scored on those same scenes (the check notebook 09 relies on; about a minute on 2 cores).
+
+Before the means were anchored on the query positions (``model/decoder.py``), 6 of these 12
+targets (the turning vehicle and the cyclist of each scene, 37-44 m paths) ended 27-34 m from
+their true endpoint while the loss had fallen 200x: a falling loss alone cannot catch this.
+"""
+import numpy as np
+import pytest
+
+from mgtr_ref.model.mgtr import tiny
+from mgtr_ref.scenario import ObjectType
+from mgtr_ref.training import predict_scenarios, read_all, train
+
+SAMPLES = "data_samples/handmade_intersection.tfrecord"
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    scenes = read_all([SAMPLES])
+    model = train(tiny(), [SAMPLES], tmp_path_factory.mktemp("run"), progress=False)
+    return scenes, predict_scenarios(model, scenes)
+
+
+def test_tiny_preset_fits_its_training_scenes(fitted):
+    """minFDE at 8 s ≤ 1 m for ≥ 90 % of the targets, and for every long path (> 30 m:
+    the turning vehicles and the cyclists)."""
+    scenes, pred = fitted
+    by_id = {s.scenario_id: s for s in scenes}
+    fde, length, kinds = [], [], []
+    for r in range(len(pred)):
+        scene = by_id[str(pred.scenario_id[r])]
+        t, now = int(pred.track_index[r]), scene.current_time_index
+        assert scene.tracks.valid[t, now + 80]
+        truth = scene.tracks.states[t, now + 80, :2]
+        fde.append(np.linalg.norm(pred.trajectory[r][:, -1] - truth, axis=-1).min())
+        length.append(np.linalg.norm(truth - scene.tracks.states[t, now, :2]))
+        kinds.append(int(scene.tracks.object_types[t]))
+    fde, length, kinds = np.array(fde), np.array(length), np.array(kinds)
+    assert len(fde) == 12 and (kinds == ObjectType.CYCLIST).sum() == 3
+    assert (fde <= 1.0).mean() >= 0.9, np.round(fde, 2)
+    assert (fde[length > 30.0] <= 1.0).all(), np.round(fde, 2)
+    assert (length > 30.0).sum() == 6                                     # 3 turns, 3 cyclists
