@@ -1,15 +1,3 @@
-# ---
-# jupyter:
-#   jupytext:
-#     formats: ipynb,py:percent
-#     text_representation:
-#       extension: .py
-#       format_name: percent
-#   kernelspec:
-#     display_name: Python 3
-#     language: python
-#     name: python3
-# ---
 
 # %% [markdown]
 # # 5. LiDAR voxels and their pooling into multi-granular tokens
@@ -27,11 +15,9 @@
 #
 # $$ F_L^{(i)} = \mathrm{MLP}_i\big(\mathcal{P}^{(i)}(\Gamma(\mathcal{V}))\big) $$
 #
-# **In this notebook** the 32 "extractor" slots hold hand-made point statistics and the 22
-# class slots the simulator's true labels: the *interim* voxel feature
-# (`lidar_features="interim"`), which keeps the 57-d contract and is easy to read by hand.
-# The default, `"learned"`, takes them from our pretrained, frozen segmentation network:
-# notebook 5b.
+# **In this notebook** $\mathcal V$ comes from our own small, pretrained and frozen
+# segmentation network (how it is built and trained is notebook 5b); here we read the 57-d
+# contract, pool it, and turn it into tokens, on a scene of the sample town.
 
 # %%
 import inspect
@@ -39,6 +25,8 @@ import inspect
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from matplotlib.collections import PatchCollection
+from matplotlib.patches import Rectangle
 
 from mgtr_ref.utils import seed_everything
 
@@ -48,77 +36,116 @@ rng = seed_everything(0)
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.scenario import LidarClass
 
-scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
+scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
 sweep = scene.lidar
-print("points (N, 4):", sweep.points.shape, " classes present:",
-      [LidarClass(c).name for c in np.unique(sweep.labels)])
+print("scene", scene.scenario_id, " points (N, 4):", sweep.points.shape)
+print("classes present:", [LidarClass(c).name for c in np.unique(sweep.labels)])
 
 # %% [markdown]
 # ## The 57-d voxel feature
-# Base voxels are 0.4 m cubes in the sensor frame (our choice: pooling twice by 2 then gives
-# the paper's 0.8 m and 1.6 m).
+# Base voxels are 0.4 m x 0.4 m in length and width (our choice: pooling by 2 and by 4 then
+# gives the paper's 0.8 m and 1.6 m) and 0.75 m high, in the sensor frame. `extract` runs the
+# frozen network on a sweep and returns $\mathcal V$ for every non-empty voxel, in three named
+# slices:
 
 # %%
-from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
+from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, CLASS_SLICE, FEATURE_SLICE, extract
 
-print(inspect.getmodule(voxel_features).__doc__.split("\n\n")[2])
-
-# %%
-from dataclasses import replace
-
-from mgtr_ref.inputs.config import paper
-
-cfg = replace(paper(), lidar_features="interim")
-keys, base = voxel_features(sweep.points, sweep.labels, cfg)
-print("non-empty base voxels (0.4 m):", len(keys), " feature width:", base.shape[1])
+out = extract(sweep.points)
+print("non-empty base voxels:", len(out.keys), " feature width:", out.features.shape[1])
+for name, part in (("f_v: the network's features (C_l = 32)", FEATURE_SLICE),
+                   ("one-hot of the predicted class (22)", CLASS_SLICE),
+                   ("voxel centre x, y, z (3)", CENTRE_SLICE)):
+    print(f"  slots {part.start:2d}-{part.stop - 1:2d}  {name}")
+one_hot = out.features[:, CLASS_SLICE]
+print("one-hot rows sum to 1:", bool(np.allclose(one_hot.sum(1), 1.0)),
+      " and equal the predicted class:",
+      bool(np.array_equal(one_hot.argmax(1) + 1, out.classes)))
 
 # %% [markdown]
-# **Check by hand: pooling averages the non-empty children.** Three points in three different
-# 0.4 m voxels of one 0.8 m voxel, intensities 1, 3 and 5: the pooled intensity mean is 3.
+# ## Pooling: the average of the non-empty children
+# `pool` merges the base voxels of each $f \times f$ cell of length and width (the height bins
+# stay, as the paper speaks of "length and width") and averages their features; empty voxels
+# do not count.
 
 # %%
-pts = np.array([[0.1, 0.1, 0.1, 1.0], [0.5, 0.1, 0.1, 3.0], [0.1, 0.5, 0.1, 5.0]], np.float32)
-k3, f3 = voxel_features(pts, np.array([18, 18, 1], np.uint8), cfg)
-pk, pf = pool(k3, f3, 2)
-print("base intensity means:", np.sort(f3[:, 9]).tolist(), "-> pooled:", float(pf[0, 9]))
-print("pooled class fractions, ROAD and CAR:", round(float(pf[0, 32 + 17]), 3),
-      round(float(pf[0, 32 + 0]), 3))
+from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool
+
+print(inspect.getsource(pool))
+
+# %% [markdown]
+# **Check by hand.** Three base voxels of one 0.8 m cell, in the same height bin: two road
+# voxels and one car voxel, with a feature of 1, 3 and 5. The pooled voxel has the feature 3,
+# class fractions 2/3 road and 1/3 car, and its centre is the mean of the three centres.
+
+# %%
+keys = np.array([[0, 0, 3], [1, 0, 3], [0, 1, 3]])
+feats = np.zeros((3, 57), np.float32)
+feats[:, 0] = [1.0, 3.0, 5.0]
+feats[[0, 1], CLASS_SLICE.start + LidarClass.ROAD - 1] = 1.0
+feats[2, CLASS_SLICE.start + LidarClass.CAR - 1] = 1.0
+feats[:, CENTRE_SLICE] = (keys + 0.5) * 0.4
+pooled_keys, pooled = pool(keys, feats, 2)
+print("pooled voxels:", len(pooled_keys), " feature 0:", float(pooled[0, 0]))
+print("ROAD and CAR fractions:", round(float(pooled[0, CLASS_SLICE.start + LidarClass.ROAD - 1]), 3),
+      round(float(pooled[0, CLASS_SLICE.start + LidarClass.CAR - 1]), 3))
+print("centre:", [round(float(v), 3) for v in pooled[0, CENTRE_SLICE]])
 
 # %% [markdown]
 # ## Two granularities
+# `lidar_voxels` pools the sweep by each factor of `lidar_pool_factors` and moves the pooled
+# centres to the world frame (the token positions that the context search measures).
 
 # %%
+from mgtr_ref.inputs.config import paper
+
+cfg = paper()
 voxels = lidar_voxels(sweep, cfg)
 for g, f in enumerate(cfg.lidar_pool_factors):
     print(f"granularity {g}: {f * cfg.voxel_size:.1f} m voxels -> "
-          f"{int((voxels.granularity == g).sum())} tokens")
+          f"{int((voxels.granularity == g).sum())} pooled voxels")
+
+# %% [markdown]
+# The picture draws each pooled voxel as a square of its true size (0.8 m and 1.6 m), coloured
+# by its majority predicted class, seen from above, around the self-driving car.
 
 # %%
 from mgtr_ref.viz import LIDAR_COLORS
 
 colors = np.array([LIDAR_COLORS[LidarClass(c)] for c in range(23)])
-fig, axes = plt.subplots(1, 3, figsize=(15, 5), sharex=True, sharey=True)
 world = sweep.points_world()
-axes[0].scatter(world[:, 0], world[:, 1], s=0.5, c=colors[sweep.labels], lw=0)
-axes[0].set_title(f"{len(world)} points, by class")
+centre = sweep.sensor_to_world[:2, 3]                               # the sensor, world frame
+fig, axes = plt.subplots(1, 3, figsize=(15, 5.2), sharex=True, sharey=True)
+axes[0].scatter(world[:, 0], world[:, 1], s=1.5, c=colors[sweep.labels], lw=0)
+axes[0].set_title(f"{len(world)} points, true classes")
 for g, ax in enumerate(axes[1:]):
     sel = voxels.granularity == g
-    onehot = voxels.features[sel, 32:54]
-    cls = np.where(onehot.max(1) > 0, onehot.argmax(1) + 1, 0)
     size = cfg.voxel_size * cfg.lidar_pool_factors[g]
-    ax.scatter(*voxels.positions[sel, :2].T, s=size * 6, marker="s", c=colors[cls], lw=0)
-    ax.set_title(f"{int(sel.sum())} pooled voxels of {size:.1f} m (majority class)")
+    cls = voxels.features[sel, CLASS_SLICE].argmax(1) + 1
+    order = np.argsort(voxels.positions[sel, 2])                      # higher voxels on top
+    squares = [Rectangle((x - size / 2, y - size / 2), size, size)
+               for x, y in voxels.positions[sel][order, :2]]
+    ax.add_collection(PatchCollection(squares, facecolor=colors[cls[order]], lw=0))
+    ax.set_title(f"{int(sel.sum())} pooled voxels of {size:.1f} m (predicted class)")
+present = [c for c in np.unique(sweep.labels) if c]
+handles = [plt.Line2D([], [], ls="", marker="s", color=colors[c], label=LidarClass(c).name.lower())
+           for c in present]
+fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 12), fontsize=8)
 for ax in axes:
     ax.set_aspect("equal")
-    ax.set_xlim(-70, 30)
-    ax.set_ylim(-50, 50)
-plt.tight_layout()
+    ax.set_facecolor("0.85")                                          # white lane markers show
+    ax.set_xlim(centre[0] - 40, centre[0] + 40)
+    ax.set_ylim(centre[1] - 40, centre[1] + 40)
+    ax.set_xlabel("x (m, world)")
+axes[0].set_ylabel("y (m, world)")
+plt.tight_layout(rect=(0, 0.1, 1, 1))
 plt.show()
 
 # %% [markdown]
 # ## Into tokens, in the agent frame
-# For a target agent, the selected voxels' centres go through Γ (slots 54-56 are replaced by the
-# agent-frame centre), and the MLP of each granularity turns the 57 numbers into a $C$-d token.
+# For a target agent, the selected voxels' centres go through Γ (the centre slots are replaced
+# by the agent-frame centre), and the MLP of each granularity turns the 57 numbers into a
+# $C$-d token.
 
 # %%
 from mgtr_ref.inputs.agent_polylines import target_frame
@@ -132,17 +159,19 @@ token_mlp = mlp([57, 64, 32], final_activation=False)
 with torch.no_grad():
     tokens = token_mlp(torch.from_numpy(local))
 print("5 voxels -> tokens of shape", tuple(tokens.shape))
-print("their centres in the target's frame:\n", np.round(local[:, 54:57], 2))
+print("their centres in the target's frame:\n", np.round(local[:, CENTRE_SLICE], 2))
 
 # %% [markdown]
 # ## Summary
-# * Voxel features: 32 extractor slots + 22 class slots + 3 centre coordinates = 57.
-# * Average pooling over non-empty voxels makes 0.8 m and 1.6 m voxels: two granularities.
+# * Voxel features: 32 network features + 22 predicted-class slots + 3 centre coordinates = 57.
+# * Average pooling over the non-empty voxels of each 0.8 m or 1.6 m cell of length and width
+#   makes two granularities; the class slots become class fractions.
 # * Each granularity has its own token MLP; centres are expressed in the target's frame.
 #
 # ## Exercises
-# 1. How many tokens would a third granularity of 3.2 m add for this sweep?
+# 1. How many pooled voxels would a third granularity of 3.2 m (`pool(out.keys, out.features,
+#    8)`) add for this sweep?
 # 2. Dense average pooling would count empty voxels as zeros. What would that do to the pooled
-#    centre of a voxel that holds a single pole?
-# 3. Which of the 32 hand-made statistics separates a flat road voxel from a hedge voxel best?
-#    (Look at planarity, slot 21, and verticality, slot 23.)
+#    centre of a cell that holds a single pole?
+# 3. The pooled class slots are fractions. Find the 1.6 m voxels whose largest fraction is
+#    below 0.5: where are they in the picture, and why there?

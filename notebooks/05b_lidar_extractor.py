@@ -14,10 +14,10 @@
 # %% [markdown]
 # # 5b. The LiDAR feature extractor: a small pretrained, frozen segmentation network
 #
-# **Motivation.** Notebook 5 pooled *interim* voxel features: hand-made point statistics and the
-# simulator's true labels. A real car has no true labels. MGTR instead reads the voxel
-# features of a LiDAR segmentation network that the car runs anyway, frozen, and appends the
-# class that network *predicts*.
+# **Motivation.** Notebook 5 pooled the 57-d voxel features into tokens without asking where
+# they come from. A real car has no true labels for its points: MGTR reads the voxel features
+# of a LiDAR segmentation network that the car runs anyway, frozen, and appends the class that
+# network *predicts*. This notebook opens that network.
 #
 # **The paper (Sec. III-A.2, IV-B).** LidarMultiNet, pretrained on the Waymo Open Dataset and
 # frozen, gives $C_l = 32$ features per voxel from an intermediate layer. With the one-hot of
@@ -216,17 +216,17 @@ else:
 
 # %% [markdown]
 # ## Summary
-# * A sweep becomes voxels of 0.4 m x 0.4 m x 0.75 m with 15 point statistics each.
+# * A sweep becomes voxels of 0.4 m x 0.4 m x 0.75 m with 23 statistics each.
 # * A small pillar + height network, pretrained on simulated sweeps and frozen, gives every
 #   voxel 32 features and a predicted class; with the centre, that is the paper's 57-d V.
-# * `lidar_features="learned"` (the default) feeds these to the encoder; the interim features
-#   of notebook 5 remain as `"interim"`.
-# * On towns it never saw it segments well (mIoU about 0.75 per point); on a real sweep it
-#   finds the road and the walls but not the cars: a simulator-to-real gap, not a bug.
+# * These are the features every LiDAR token is made of (`mgtr_ref.inputs.lidar_voxels`).
+# * On towns it never saw it segments well (per-point mIoU 0.709 on the validation towns, 0.822
+#   on the sample towns); on a real sweep it finds the road and the walls but not the cars: a
+#   simulator-to-real gap, not a bug.
 #
 # ## Exercises
 # 1. Train a network with `--epochs 5` and compare its per-class IoU with the shipped one.
 # 2. Which classes does the network confuse most? Print the largest off-diagonal entries of
 #    `confusion(net, ...)`.
-# 3. Replace the predicted one-hot with the true labels (the interim features) and think about
-#    what the motion model would then learn that a real car could not provide.
+# 3. Replace the predicted one-hot with the one-hot of the true labels and think about what
+#    the motion model would then learn that a real car could not provide.

@@ -92,7 +92,58 @@ for kind, name in ((1, "vehicle"), (2, "pedestrian"), (3, "cyclist")):
 from mgtr_ref.model.decoder import DecoderLayer, MGTRDecoder
 
 print(inspect.getsource(DecoderLayer.forward))
-print(inspect.getsource(MGTRDecoder._context))
+
+# %% [markdown]
+# ## The keys γ of each query (Eq. 6)
+# γ is a *set* of encoder tokens, kept as a boolean mask over all $N$ of them, so no token can
+# count twice: every agent token (the target's own among them), and, for map tokens and for
+# LiDAR tokens separately, the union of θ (the tokens nearest the motion-aware search centre,
+# shared by all queries) and η (the tokens nearest this query's predicted path). Each kind has
+# its own budget, so adding LiDAR tokens adds context instead of pushing map tokens out.
+
+# %%
+print(inspect.getsource(MGTRDecoder.context_keys))
+
+# %% [markdown]
+# **Check on a sample-town scene** (an untrained `tiny` model; the keys depend only on token
+# positions): every agent is a key once, and map and LiDAR keys stay within their budgets
+# $|\theta| + |\eta|$.
+
+# %%
+from mgtr_ref.inputs.agent_polylines import VELOCITY
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.io import read_scenarios
+from mgtr_ref.model.mgtr import MGTR, tiny
+
+town = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
+cfg = tiny()
+batch = collate(scene_samples(town, cfg.inputs), cfg.inputs)
+untrained = MGTR(cfg, torch.from_numpy(goals[:, ::8].copy())).eval()
+with torch.no_grad():
+    enc = untrained.encoder(batch)
+    centre = untrained.decoder.search_centre(batch.agent_features[:, 0, -1, VELOCITY])
+    path = untrained.decoder.goals_for(batch.agent_types[:, 0])[:, :, None]   # layer 1: goals
+    keys = untrained.decoder.context_keys(enc, centre, path)                # (B, K, N)
+a, m, d = enc.num_agents, enc.num_map, cfg.decoder
+print("keys (B, K, N):", tuple(keys.shape))
+print("agents as keys == real agents:",
+      bool(torch.equal(keys[..., :a], enc.mask[:, None, :a].expand_as(keys[..., :a]))))
+print(f"map keys per query: at most {int(keys[..., a:a + m].sum(-1).max())}"
+      f" (budget {d.num_motion_map_tokens} + {d.num_trajectory_map_tokens});"
+      f" LiDAR keys: at most {int(keys[..., a + m:].sum(-1).max())}"
+      f" (budget {d.num_motion_lidar_tokens} + {d.num_trajectory_lidar_tokens})")
+
+# %% [markdown]
+# ## The heads: anchored means
+# Each layer's regression head predicts, for each query, 80 steps of $(\mu_x, \mu_y, \log
+# \sigma_x, \log\sigma_y, \rho, v_x, v_y)$. The means are a residual on a straight run to the
+# query's position $q$: $\mu_t = \tfrac{t}{T} q + \Delta\mu_t$. A head that had to produce a
+# 40 m path from scratch learned it too slowly (it widened σ instead); anchored, it only
+# learns the bend of the path and the distance to the goal (deviation 38).
+
+# %%
+source = inspect.getsource(MGTRDecoder.forward)
+print(source[source.index("        for layer"):])
 
 # %% [markdown]
 # ## How the queries move through the layers
@@ -102,8 +153,6 @@ print(inspect.getsource(MGTRDecoder._context))
 # %%
 from dataclasses import replace
 
-from mgtr_ref.inputs.sample import collate, scene_samples
-from mgtr_ref.model.mgtr import tiny
 from mgtr_ref.training import read_all, train
 
 data = ["../data_samples/handmade_intersection.tfrecord"]
@@ -135,16 +184,39 @@ ax.set_title("queries of one agent, layer by layer (its frame)")
 plt.show()
 
 # %% [markdown]
-# After so short a training on 12 agents the queries all drift to one compromise endpoint:
-# telling the modes apart needs a real training split (and the classification loss that
-# rewards the right mode), not 12 examples.
+# The queries hardly move between layers: in this tiny split the goals are the 12 training
+# endpoints themselves (there are fewer endpoints than $K$ per type, so they are kept as goals),
+# the anchored heads start every mode on a straight run to its goal, and training only learns
+# the residual, here the bend of the left turn. Which mode is right is the classifier's job:
+
+# %%
+from mgtr_ref.model.losses import assign_modes
+
+goal_set = model.decoder.goals_for(batch.agent_types[:, 0])
+assigned = int(assign_modes("nearest_goal", goal_set, dec.trajectories[-1], batch.agent_future[:, 0],
+                            batch.agent_future_mask[:, 0])[sample])
+probs = torch.softmax(dec.logits[-1][sample], -1)
+best = int(probs.argmax())
+for name, k in (("mode trained on this future (nearest goal)", assigned),
+                ("most probable mode", best)):
+    error = float((final[k] - truth[-1, :2]).norm())
+    print(f"{name:>44}: {k}, p = {float(probs[k]):.2f}, ends {error:5.2f} m from the truth")
+
+# %% [markdown]
+# The mode that learns this future ends on it, and the classifier ranks it first. (When the
+# goals of a tiny split still held repeated endpoints, three identical queries shared one
+# probability and this check failed: goals are now distinct, `compute_goals`.) Notebook 9
+# scores the whole fit with the metrics; telling modes apart in *new* scenes needs a real
+# training split.
 #
 # ## Summary
 # * Intention goals: K-means centres of 8 s endpoints per type, in the agent frame.
 # * Each query carries a learned embedding of its position: the goal, then its own predicted
 #   endpoint from the layer before.
-# * Keys γ: tokens near the agent's motion-aware search centre (θ), tokens near the query's
-#   predicted path (η), and the agent's own token.
+# * Keys γ: every agent token, and per kind (map, LiDAR) the tokens near the agent's
+#   motion-aware search centre (θ) and near the query's predicted path (η): a set, with a
+#   budget per kind.
+# * The means are anchored on the query position: a straight run to it plus a learned residual.
 #
 # ## Exercises
 # 1. Compute goals with `k=16`. Which manoeuvres lose their own goal first?

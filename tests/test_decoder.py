@@ -327,3 +327,16 @@ def test_rows_without_lidar_build_no_lidar_parameters():
                        if "lidar" in n) for row in ABLATION_ROWS}
     assert counts["baseline"] == counts["multi_granular_map"] == 0
     assert counts["multi_granular_lidar"] == counts["motion_aware_search"] > 0
+
+
+def test_goals_of_a_small_split_are_distinct():
+    """A type with fewer endpoints than K keeps its distinct endpoints as goals, filled with
+    pooled K-means centres, and no goal repeats (equal goals make inseparable queries)."""
+    vehicle = np.array([[12.2, 0.0]] * 3 + [[25.0, 28.0], [24.0, 37.0], [21.0, 33.0]])
+    rng = np.random.default_rng(0)
+    endpoints = {1: vehicle, 2: rng.normal(size=(40, 2)) * 5, 3: np.array([[40.0, 0.0]])}
+    with pytest.warns(UserWarning, match="filling"):
+        goals = compute_goals(endpoints, k=8)
+    for row in goals:
+        assert len(np.unique(row, axis=0)) == 8
+    assert {tuple(p) for p in vehicle.astype(np.float32)} <= {tuple(p) for p in goals[0]}

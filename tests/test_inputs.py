@@ -10,7 +10,7 @@ from mgtr_ref.inputs import config as input_config
 from mgtr_ref.inputs.agent_polylines import ACCELERATION, VELOCITY, agent_polylines, target_frame
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.frames import AgentFrame
-from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool, voxel_features
+from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool
 from mgtr_ref.inputs.map_polylines import map_polylines, resample
 from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
 from mgtr_ref.scenario import LaneCenter, LidarSweep, Scenario
@@ -105,17 +105,21 @@ def test_map_resampling_and_granularities():
 
 
 def test_voxel_pooling_averages_non_empty_voxels():
-    cfg = input_config.paper()
-    points = np.array([[0.1, 0.1, 0.1, 1.0], [0.5, 0.1, 0.1, 3.0], [0.1, 0.5, 0.1, 5.0]],
-                      np.float32)
-    keys, feats = voxel_features(points, np.array([18, 18, 1], np.uint8), cfg)
-    assert len(keys) == 3 and feats.shape == (3, 57)
-    np.testing.assert_allclose(np.sort(feats[:, 9]), [1.0, 3.0, 5.0])  # intensity mean
-    pooled_keys, pooled = pool(keys, feats, 2)                          # all in one 0.8 m voxel
-    assert len(pooled_keys) == 1
-    np.testing.assert_allclose(pooled[0, 9], 3.0, rtol=1e-6)
-    np.testing.assert_allclose(pooled[0, 32 + 17], 2 / 3, rtol=1e-6)   # ROAD one-hot fraction
-    np.testing.assert_allclose(pooled[0, 54:57], [0.3333, 0.3333, 0.2], atol=1e-3)
+    """Four non-empty 0.4 m voxels of one 0.8 m cell, in two height bins: pooling runs over
+    length and width only, so each height bin keeps its own pooled voxel."""
+    keys = np.array([[0, 0, 3], [1, 0, 3], [0, 1, 3], [1, 1, 4]])
+    feats = np.zeros((4, 57), np.float32)
+    feats[:, 0] = [1.0, 3.0, 5.0, 7.0]                                   # a learned feature
+    feats[[0, 1], 32 + 17] = 1.0                                         # ROAD one-hot
+    feats[[2, 3], 32 + 0] = 1.0                                          # CAR one-hot
+    feats[:, 54:57] = (keys + 0.5) * 0.4                                 # centres
+    pooled_keys, pooled = pool(keys, feats, 2)
+    assert pooled_keys.tolist() == [[0, 0, 3], [0, 0, 4]]                # x, y merged; z kept
+    np.testing.assert_allclose(pooled[:, 0], [3.0, 7.0])                 # mean of 1, 3, 5
+    np.testing.assert_allclose(pooled[0, 32 + 17], 2 / 3, rtol=1e-6)     # ROAD fraction
+    np.testing.assert_allclose(pooled[0, 54:57], [0.3333, 0.3333, 1.4], atol=1e-3)
+    four_keys, _ = pool(keys, feats, 4)
+    assert len(four_keys) == 2
 
 
 def test_lidar_voxels_of_a_sweep(sample_scene):
@@ -216,3 +220,13 @@ def test_acceleration_uses_valid_pairs_only(sample_scene):
     np.testing.assert_allclose(acc[0], acc[1])                           # first of the history
     vel = feats[:, VELOCITY]
     np.testing.assert_allclose(acc[6], (vel[6] - vel[5]) / 0.1, rtol=1e-5, atol=1e-5)
+
+
+def test_collate_knows_every_field():
+    """Every field of AgentSample has a collate rule (a new field cannot be silently dropped)."""
+    from dataclasses import fields
+
+    from mgtr_ref.inputs.sample import SCALAR_FIELDS, TOKEN_KIND, AgentSample
+
+    names = {f.name for f in fields(AgentSample)} - {"scenario_id"}
+    assert names == set(SCALAR_FIELDS) | set(TOKEN_KIND)

@@ -53,7 +53,7 @@ def test_voxelize_a_hand_made_point_set():
 def test_pooling_preserves_means(scenes):
     out = extract(scenes[0].lidar.points)
     for factor in (2, 4):
-        keys, pooled = pool(out.keys, out.features, factor, height=False)
+        keys, pooled = pool(out.keys, out.features, factor)
         groups = np.unique(np.floor_divide(out.keys, [factor, factor, 1]), axis=0,
                            return_counts=True)[1]
         np.testing.assert_allclose((pooled * groups[:, None]).sum(0), out.features.sum(0),
@@ -111,14 +111,12 @@ def test_checkpoint_round_trip_and_frozen_network(tmp_path, scenes):
 
 
 def test_frozen_extractor_is_not_changed_by_motion_training(scenes):
-    from mgtr_ref.inputs import config as input_presets
     from mgtr_ref.inputs.sample import collate, scene_samples
     from mgtr_ref.model.mgtr import MGTR, tiny
 
     net = load_extractor()[0]
     before = {k: v.clone() for k, v in net.state_dict().items()}
     config = tiny()
-    assert config.inputs.lidar_features == "learned" == input_presets.InputConfig().lidar_features
     samples = scene_samples(scenes[0], config.inputs)
     batch = collate(samples, config.inputs)
     assert batch.lidar_token_mask.any()
@@ -165,22 +163,24 @@ def test_real_argoverse_sweep_runs_through_the_extractor():
     assert len(out.keys) > 1000 and np.isfinite(out.features).all()
 
 
-def test_config_chooses_the_voxel_features_and_the_cache_tells_them_apart(tmp_path, scenes):
-    from dataclasses import replace
-
-    from mgtr_ref.inputs.config import InputConfig, paper
+def test_lidar_tokens_carry_the_extractors_classes_and_the_cache_knows_its_weights(
+        tmp_path, scenes, monkeypatch):
+    from mgtr_ref.inputs import sample as sample_module
+    from mgtr_ref.inputs.config import paper
     from mgtr_ref.inputs.lidar_voxels import lidar_voxels
     from mgtr_ref.inputs.sample import SampleCache
 
-    with pytest.raises(ValueError, match="lidar_features must be"):
-        InputConfig(lidar_features="lidarmultinet")
-    learned, interim = paper(), replace(paper(), lidar_features="interim")
-    a, b = lidar_voxels(scenes[0].lidar, learned), lidar_voxels(scenes[0].lidar, interim)
-    assert a.features.shape[1] == b.features.shape[1] == 57
-    predicted = a.features[a.granularity == 0, CLASS_SLICE].argmax(1)
-    true = b.features[b.granularity == 0, CLASS_SLICE].argmax(1)
-    assert np.bincount(predicted).argmax() == np.bincount(true).argmax()  # the same ground
-    assert SampleCache(tmp_path, learned).directory != SampleCache(tmp_path, interim).directory
+    tokens = lidar_voxels(scenes[0].lidar, paper())
+    assert tokens.features.shape[1] == 57
+    fine = tokens.features[tokens.granularity == 0, CLASS_SLICE]        # class fractions
+    np.testing.assert_allclose(fine.sum(1), 1.0, rtol=1e-5)
+    # The most common predicted class of the fine tokens is the most common true class of
+    # the points (the road, in a street scene).
+    true = np.bincount(scenes[0].lidar.labels, minlength=23)[1:].argmax()
+    assert np.bincount(fine.argmax(1), minlength=22).argmax() == true
+    before = SampleCache(tmp_path, paper()).directory
+    monkeypatch.setattr(sample_module, "weights_id", lambda: "other-weights")
+    assert SampleCache(tmp_path, paper()).directory != before           # new weights, new cache
 
 
 def test_lidar_pretrain_command_refuses_validating_on_training_files(tmp_path, capsys):

@@ -23,8 +23,6 @@ class InputConfig:
     voxel_size: float = 0.4                 # m, base voxel edge (ours: pooled twice to 0.8, 1.6)
     lidar_pool_factors: tuple[int, ...] = (2, 4)  # base voxels per pooled edge: 0.8 m, 1.6 m
     lidar_range: float = 75.0               # m around the sensor kept for voxels (top LiDAR)
-    lidar_features: str = "learned"         # 57-d voxel V: "learned" (frozen extractor) or
-                                            # "interim" (hand-made statistics + true labels)
     num_map_tokens: int = 768               # Ñ_m, nearest map tokens kept (Sec. IV-B)
     num_lidar_tokens: int = 256             # Ñ_l, nearest LiDAR tokens kept (Sec. IV-B)
     context_search: str = "motion_aware"    # "motion_aware" (Sec. III-A.3) or "fixed_offset" (MTR)
@@ -35,9 +33,6 @@ class InputConfig:
         if self.context_search not in ("motion_aware", "fixed_offset"):
             raise ValueError(f"context_search must be 'motion_aware' or 'fixed_offset', got "
                              f"{self.context_search!r}")
-        if self.lidar_features not in ("learned", "interim"):
-            raise ValueError(f"lidar_features must be 'learned' or 'interim', got "
-                             f"{self.lidar_features!r}")
 
     @property
     def num_map_granularities(self) -> int:

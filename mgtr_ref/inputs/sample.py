@@ -29,7 +29,7 @@ from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
 from mgtr_ref.utils import atomic_file
 
-CACHE_VERSION = 3  # bump when the preprocessing changes, to invalidate old caches
+CACHE_VERSION = 4  # bump when the preprocessing changes, to invalidate old caches
 
 
 @dataclass
@@ -136,28 +136,33 @@ def _pad(arrays: list[np.ndarray], length: int | None = None) -> np.ndarray:
     return out
 
 
+# How ``collate`` stacks each field of ``AgentSample``: per-sample scalars are stacked; the
+# others are padded along their first axis, which counts the tokens of one kind. Agents pad to
+# the batch's largest count; map and LiDAR tokens to Ñ_m and Ñ_l when a config is given.
+SCALAR_FIELDS = ("origin", "heading", "track_id", "track_index")
+TOKEN_KIND = {"agent_features": "agent", "agent_mask": "agent", "agent_positions": "agent",
+              "agent_types": "agent", "agent_future": "agent", "agent_future_mask": "agent",
+              "map_points": "map", "map_point_mask": "map", "map_granularity": "map",
+              "map_positions": "map", "lidar_features": "lidar", "lidar_granularity": "lidar",
+              "lidar_positions": "lidar"}
+
+
 def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Batch:
     """Pad and stack samples (map and LiDAR to ``Ñ_m`` and ``Ñ_l`` when a config is given)."""
     if not samples:
         raise ValueError("collate: no samples (a scenario without tracks_to_predict gives none)")
-    m = config.num_map_tokens if config else None
-    ell = config.num_lidar_tokens if config else None
     get = lambda name: [getattr(s, name) for s in samples]   # noqa: E731
     t = lambda x: torch.from_numpy(np.ascontiguousarray(x))  # noqa: E731
     counts = {"agent": [len(s.agent_types) for s in samples],
               "map": [len(s.map_granularity) for s in samples],
               "lidar": [len(s.lidar_granularity) for s in samples]}
-    sizes = {"agent": None, "map": m, "lidar": ell}
-    out = {}
-    for f in fields(AgentSample):
-        if f.name in ("origin", "heading", "track_id", "track_index"):
-            out[f.name] = t(np.stack(get(f.name)))
-        elif f.name != "scenario_id":
-            group = f.name.split("_")[0]
-            out[f.name] = t(_pad(get(f.name), sizes[group] or max(max(counts[group]), 1)))
-    for group in ("agent", "map", "lidar"):
-        n = out[f"{group}_granularity" if group != "agent" else "agent_types"].shape[1]
-        out[f"{group}_token_mask"] = torch.arange(n)[None] < torch.tensor(counts[group])[:, None]
+    sizes = {kind: max(max(n), 1) for kind, n in counts.items()}
+    if config is not None:
+        sizes.update(map=config.num_map_tokens, lidar=config.num_lidar_tokens)
+    out = {name: t(np.stack(get(name))) for name in SCALAR_FIELDS}
+    out.update({name: t(_pad(get(name), sizes[kind])) for name, kind in TOKEN_KIND.items()})
+    for kind, n in counts.items():                                       # (B, X) real tokens
+        out[f"{kind}_token_mask"] = torch.arange(sizes[kind])[None] < torch.tensor(n)[:, None]
     return Batch(scenario_id=get("scenario_id"), **out)
 
 
@@ -166,8 +171,7 @@ class SampleCache:
 
     def __init__(self, root, config: InputConfig):
         self.config = config
-        extractor = weights_id() if config.lidar_features == "learned" else None
-        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config), extractor)).encode()
+        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config), weights_id())).encode()
                            ).hexdigest()[:12]
         self.directory = Path(root) / key
         self.directory.mkdir(parents=True, exist_ok=True)

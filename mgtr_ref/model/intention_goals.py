@@ -8,8 +8,10 @@ type, the 8 s endpoints (agent frame) of every agent to predict in a training sp
 scikit-learn's ``KMeans`` (``K = 64`` in the paper, Sec. IV-B).
 
 A small split may have fewer endpoints of a type than ``K`` (the included samples have three
-cyclists). Then that type's goals are its own endpoints plus K-means centres of the endpoints
-of all types, and a warning says so; with fewer than ``K`` endpoints overall it is an error.
+cyclists). Then that type's goals are its own distinct endpoints plus the K-means centres of
+the endpoints of all types that lie farthest from them, and a warning says so; with fewer than
+``K`` distinct endpoints overall it is an error. Goals never repeat: two equal goals would make
+two queries that no loss can tell apart.
 
 Deviations from the paper: the fallback for types with fewer than ``K`` endpoints (ours).
 """
@@ -67,13 +69,17 @@ def compute_goals(endpoints: dict[int, np.ndarray], k: int, seed: int = 0) -> np
     goals = []
     for t in GOAL_TYPES:
         pts = endpoints[int(t)]
-        if len(np.unique(pts, axis=0)) >= k:
+        own = np.unique(pts, axis=0)                                       # (n, 2), n distinct
+        if len(own) >= k:
             goals.append(_kmeans(pts, k, seed))
             continue
         warnings.warn(f"{ObjectType(t).name.lower()}: {len(pts)} endpoints for K = {k} goals; "
                       "filling with K-means centres of all types' endpoints", stacklevel=2)
-        fill = _kmeans(pooled, k, seed)[: k - len(pts)]
-        goals.append(np.concatenate([pts, fill]))
+        centres = _kmeans(pooled, k, seed)                                 # (K, 2)
+        gap = np.linalg.norm(centres[:, None] - own[None], axis=-1).min(1) if len(own) else \
+            np.ones(k)
+        fill = centres[np.argsort(-gap, kind="stable")[: k - len(own)]]   # farthest first
+        goals.append(np.concatenate([own, fill]))
     return np.stack(goals).astype(np.float32)
 
 
