@@ -165,7 +165,7 @@ from mgtr_ref.lidar_net.extractor import CLASS_SLICE
 
 print("V:", out.features.shape, " one-hot sums:", np.unique(out.features[:, CLASS_SLICE].sum(1)))
 for factor in (2, 4):
-    keys, pooled = pool(out.keys, out.features, factor, height=False)
+    keys, pooled = pool(out.keys, out.features, factor)
     print(f"pooled by {factor} ({0.4 * factor:.1f} m): {len(keys)} voxels")
 tokens = lidar_voxels(sweep, paper())
 print("LiDAR tokens per granularity:", np.bincount(tokens.granularity).tolist())

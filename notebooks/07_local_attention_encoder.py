@@ -87,13 +87,33 @@ ax.set_title("local neighbourhoods κ, in the target agent's frame")
 plt.show()
 
 # %% [markdown]
-# ## One layer, and its exact dense reference
-# Keys and values are projected once per token, then gathered per neighbourhood, so memory is
-# $O(N k C)$. `dense_attention` computes the same layer with an $N \times N$ score matrix; with
-# the kNN sets as its mask it must give the same result.
+# ## Attention over a set of allowed keys: the dense reference first
+# Every attention in the model is one function: scaled dot-product attention in which each
+# query sees only its allowed keys (a boolean mask), and a query with none gets zero.
+
+# %%
+from mgtr_ref.model.attention import attention_weights, masked_attention
+
+print(inspect.getsource(attention_weights))
+print(inspect.getsource(masked_attention))
+
+# %% [markdown]
+# `dense_attention` runs one encoder layer with it on an $N \times N$ mask: all pairs of real
+# tokens (global attention), or only the kNN pairs, which is exactly Eq. (3).
 
 # %%
 from mgtr_ref.model.local_attention import LocalAttentionLayer, allowed_from_knn, dense_attention
+
+print(inspect.getsource(dense_attention))
+
+# %% [markdown]
+# ## The local layer
+# The $N \times N$ mask wastes work: each row has only $k$ allowed keys. The local layer
+# projects keys and values once per token, **gathers** each query's $k$ neighbours, and calls
+# the same function on them, so memory is $O(N k C)$. On the kNN mask it must equal the dense
+# reference.
+
+# %%
 from mgtr_ref.model.positional_encoding import sine_encoding
 
 print(inspect.getsource(LocalAttentionLayer._attend))
@@ -154,7 +174,8 @@ print(f"untrained L1 future loss: {loss.item():.1f}")
 # %% [markdown]
 # ## Summary
 # * Each token attends to its $k$ nearest tokens: memory $O(NkC)$ instead of $O(N^2)$.
-# * The local layer equals a dense masked reference on the same neighbourhoods.
+# * One masked-attention function serves every attention; the local layer gathers $k$ keys per
+#   query and equals the dense masked reference on the same neighbourhoods.
 # * Future state enhancement predicts all agents' futures, re-encodes them and fuses them into
 #   the agent tokens; its L1 loss supervises it.
 #

@@ -114,8 +114,10 @@ print("picked candidates:", picks.tolist())
 
 # %% [markdown]
 # ## A first training run
-# The `tiny` preset (150 epochs) trained on the three included scenes, 12 agents to predict,
-# for about 20 s: it fits these 12 futures, which says nothing yet about new scenes.
+# The `tiny` preset (150 epochs) trained on the three included scenes, 12 agents to predict.
+# A falling loss says little on its own (an earlier version of this model cut its loss 200x
+# while 6 of these 12 agents ended 27-34 m from their true endpoint), so we score the fit
+# with the Waymo metrics of notebook 10, on the same 12 agents.
 
 # %%
 from mgtr_ref.model.mgtr import tiny
@@ -125,7 +127,7 @@ data = ["../data_samples/handmade_intersection.tfrecord"]
 with tempfile.TemporaryDirectory() as run:
     model = train(tiny(), data, run, progress=False)
 losses = [h["loss"] for h in model.history]
-print(f"{len(losses)} epochs; the loss fell more than 10x: {losses[-1] < losses[0] / 10}")
+print(f"{len(losses)} epochs; training loss {losses[0]:.0f} -> {losses[-1]:.0f}")
 fig, ax = plt.subplots(figsize=(6, 3.5))
 ax.semilogy(np.arange(1, len(losses) + 1), losses)
 ax.set_xlabel("epoch")
@@ -134,16 +136,57 @@ ax.set_title("tiny preset on the 12 agents of the sample scenes")
 plt.show()
 
 # %%
-from mgtr_ref.viz import draw_scenario
+from mgtr_ref.metrics.evaluate import evaluate_predictions
+from mgtr_ref.scenario import ObjectType
 
 scenes = read_all(data)
-pred = predict_scenarios(model, scenes[:1])
+pred = predict_scenarios(model, scenes)
+result = evaluate_predictions(scenes, pred)
+print(result.table())
+
+# %% [markdown]
+# **Check, per agent:** the distance from the true 8 s position to the nearest of the 6
+# predicted endpoints (minFDE at 8 s), and the path length.
+
+# %%
+by_id = {s.scenario_id: s for s in scenes}
+fde = []
+for r in range(len(pred)):
+    s = by_id[str(pred.scenario_id[r])]
+    t, now = int(pred.track_index[r]), s.current_time_index
+    truth = s.tracks.states[t, now + 80, :2]
+    fde.append(np.linalg.norm(pred.trajectory[r][:, -1] - truth, axis=-1).min())
+    length = np.linalg.norm(truth - s.tracks.states[t, now, :2])
+    kind = ObjectType(int(s.tracks.object_types[t])).name.lower()
+    print(f"{s.scenario_id}  track {t:2d}  {kind:>10}"
+          f"  path {length:4.1f} m  minFDE {fde[-1]:.2f} m")
+print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
+
+# %% [markdown]
+# At 8 s every agent ends within a metre of the truth, the 40 m left turns and the cyclists
+# included: the model can fit what it sees (`tests/test_overfit.py` asserts this). The table
+# shows what is not fitted yet: on the way, at 3 and 5 s, the turning vehicles' best mode is
+# still off by a few metres (vehicle minFDE 2.4 m at 5 s, miss rate 0.5): the endpoint, which
+# anchors the whole path, is learned first, the bend of the turn later. None of this says
+# anything about new scenes.
+#
+# In the picture, the modes that no example trained (probability 0.00) wander: only the
+# mode assigned to an example gets a regression loss (hard assignment), the others are
+# shaped only by the weights they share.
+
+# %%
+from mgtr_ref.viz import draw_scenario
+
 scene = scenes[0]
 index_of = {int(t): i for i, t in enumerate(scene.tracks.ids)}
-shown = {index_of[int(pred.track_id[r])]: (pred.trajectory[r], pred.score[r])
-         for r in range(len(pred))}
+rows = [r for r in range(len(pred)) if str(pred.scenario_id[r]) == scene.scenario_id]
+shown = {index_of[int(pred.track_id[r])]: (pred.trajectory[r], pred.score[r]) for r in rows}
 fig, ax = plt.subplots(figsize=(7, 7))
 draw_scenario(scene, ax, predictions=shown, legend=False)
+points = np.concatenate([pred.trajectory[r].reshape(-1, 2) for r in rows])
+low, high = points.min(0) - 8, points.max(0) + 8
+ax.set_xlim(low[0], high[0])
+ax.set_ylim(low[1], high[1])
 ax.set_title("6 predicted trajectories per agent (orange) after the short training")
 plt.show()
 
@@ -153,6 +196,8 @@ plt.show()
 #   log-likelihood (checked against `torch.distributions`).
 # * Hard assignment trains one mode per example; the classifier learns which.
 # * Greedy endpoint NMS keeps 6 distinct trajectories, renormalised to probabilities.
+# * Scored with the metrics, the tiny model fits its 12 training agents (every minFDE under
+#   1 m); generalising to new scenes is a separate question.
 #
 # ## Exercises
 # 1. Train with `LossConfig(assignment="best_mode")`. How does the loss curve change?
