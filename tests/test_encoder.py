@@ -137,3 +137,27 @@ def test_future_state_loss_by_hand():
     mask2[1, 0, :1], mask2[1, 1, :] = True, True
     agents2 = torch.ones(2, 3, dtype=torch.bool)
     assert future_state_loss(pred2, target2, mask2, agents2).item() == pytest.approx(8.0)
+
+
+@pytest.mark.parametrize("case", ["mixed", "all_padded", "full"])
+def test_polyline_encoder_fast_path_equals_its_reference(case):
+    """The packed forward (non-empty polylines only, trailing padding cut, the first post
+    layer split) equals the plain reference in values and gradients (fp32, 1e-5)."""
+    from mgtr_ref.model.polyline_encoder import PolylineEncoder
+
+    torch.manual_seed(0)
+    enc = PolylineEncoder(7, 16, 8, pre_layers=2)
+    points = torch.randn(3, 5, 6, 7, requires_grad=True)
+    mask = {"mixed": torch.rand(3, 5, 6) < 0.5, "all_padded": torch.zeros(3, 5, 6, dtype=bool),
+            "full": torch.ones(3, 5, 6, dtype=bool)}[case]
+    if case == "mixed":
+        mask[0, 0], mask[..., 4:] = False, False                      # an empty row, a tail
+    fast, ref = enc(points, mask), enc.reference(points, mask)
+    torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-5)
+    params = [points, *enc.parameters()]
+    g_fast = torch.autograd.grad(fast.square().sum(), params, allow_unused=True)
+    g_ref = torch.autograd.grad(ref.square().sum(), params, allow_unused=True)
+    for a, b in zip(g_fast, g_ref, strict=True):
+        a = torch.zeros_like(b) if a is None else a
+        b = torch.zeros_like(a) if b is None else b
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)

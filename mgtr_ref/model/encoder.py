@@ -52,7 +52,7 @@ def _by_granularity(encoders, inputs, granularity, mask, *extra) -> torch.Tensor
         sel = mask & (granularity == g)                                      # (B, X)
         encoded = encoder(inputs[sel], *(e[sel] for e in extra))             # (n_g, C)
         if out is None:
-            out = inputs.new_zeros(mask.shape + (encoded.shape[-1],))
+            out = encoded.new_zeros(mask.shape + (encoded.shape[-1],))
         out = out.index_put((sel.nonzero(as_tuple=True)), encoded)
     return out
 

@@ -12,6 +12,11 @@ Only valid points take part: padded points are excluded from both max-pools, so 
 padding changes nothing, and a polyline without a valid point gives a zero token. Max-pooling
 makes the output independent of the order of the points.
 
+``PolylineEncoder.forward`` computes exactly this function only where it can be non-zero
+(non-empty polylines, up to their last valid point) and applies the pooled half of the
+second MLP's first layer once per polyline; ``PolylineEncoder.reference`` is the plain
+computation, kept for tests and benchmarks.
+
 Deviations from the paper: LayerNorm instead of MTR's BatchNorm in the MLPs, so that a
 sample's tokens never depend on the other samples of its batch or on padding
 (``book/deviations.md``).
@@ -49,10 +54,31 @@ class PolylineEncoder(nn.Module):
         self.post = mlp([2 * hidden, hidden, hidden])
         self.out = mlp([hidden, hidden, out_dim], final_activation=False)
 
-    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def reference(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Steps 1-4 of the module docstring as written, on every polyline and point."""
         x = self.pre(points)                                        # (..., N, h)
         pooled = masked_max(x, mask)                                # (..., h)
         x = torch.cat([x, pooled[..., None, :].expand_as(x)], -1)   # (..., N, 2h)
         x = masked_max(self.post(x), mask)                          # (..., h)
         token = self.out(x)                                         # (..., C_out)
         return token * mask.any(-1, keepdim=True)                   # zero for empty polylines
+
+    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The same function as ``reference``, computed only where it can be non-zero: on
+        polylines with a valid point, up to the last point any of them has, and with the
+        first post layer split, ``W [x, p] = W_x x + W_p p``, so the pooled half is applied
+        once per polyline instead of once per point."""
+        rows = mask.any(-1)                                         # (...,) non-empty
+        pts, m = points[rows], mask[rows]                           # (R, N, C_in), (R, N)
+        if len(pts):
+            last = int(m.any(0).nonzero().max()) + 1                # points beyond: all padding
+            pts, m = pts[:, :last], m[:, :last]
+        x = self.pre(pts)                                           # (R, N', h)
+        pooled = masked_max(x, m)                                   # (R, h)
+        first, h = self.post[0], x.shape[-1]
+        y = (nn.functional.linear(x, first.weight[:, :h])           # W_x x + (W_p p + b)
+             + nn.functional.linear(pooled, first.weight[:, h:], first.bias)[:, None])
+        y = masked_max(self.post[1:](y), m)                         # (R, h)
+        token = self.out(y)                                         # (R, C_out)
+        out = token.new_zeros(rows.shape + token.shape[-1:])        # (..., C_out)
+        return out.index_put((rows.nonzero(as_tuple=True)), token)
