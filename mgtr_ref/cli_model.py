@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
+
 
 def _config(args):
     from mgtr_ref.model.mgtr import PRESETS, ablation
@@ -72,9 +74,12 @@ def _train(args) -> None:
     from mgtr_ref.model.intention_goals import load_goals
     from mgtr_ref.training import train
 
+    from mgtr_ref.runtime import configure_threads
+
+    configure_threads()
     goals = load_goals(args.goals) if args.goals else None
     model = train(_config(args), args.data, args.out, goals=goals, device=args.device,
-                  epochs=args.epochs)
+                  epochs=args.epochs, precision=args.precision)
     last = model.history[-1]
     print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
           f"{last['samples_per_s']:.1f} samples/s; wrote {Path(args.out) / 'checkpoint.pt'}")
@@ -83,9 +88,12 @@ def _train(args) -> None:
 def _predict(args) -> None:
     from mgtr_ref.training import load_checkpoint, predict_scenarios, read_all
 
+    from mgtr_ref.runtime import configure_threads
+
+    configure_threads()
     model = load_checkpoint(args.checkpoint, args.device)
     scenarios = read_all(args.data)
-    predictions = predict_scenarios(model, scenarios)
+    predictions = predict_scenarios(model, scenarios, precision=args.precision)
     predictions.save(args.out)
     print(f"wrote {args.out}: {len(predictions)} agent(s) in {len(scenarios)} scenario(s)")
     if args.png:
@@ -126,10 +134,14 @@ def add_commands(sub) -> None:
             p.add_argument("--epochs", type=int, help="override the preset's epochs")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
             p.add_argument("--device", default="cpu", help="cpu or cuda")
+            p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                           help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
     pred.add_argument("--checkpoint", required=True)
     pred.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
     pred.add_argument("--out", required=True, help="predictions .npz to write")
     pred.add_argument("--png", help="directory for one picture per scenario")
     pred.add_argument("--device", default="cpu")
+    pred.add_argument("--precision", choices=PRECISIONS, default="auto",
+                      help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred.set_defaults(run=_predict)

@@ -26,6 +26,7 @@ from mgtr_ref.io import iter_scenarios
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
 from mgtr_ref.predictions import Predictions
+from mgtr_ref.runtime import autocast, resolve_precision
 from mgtr_ref.utils import atomic_file, seed_everything
 
 
@@ -75,8 +76,14 @@ def _goals(config: MGTRConfig, scenarios) -> np.ndarray:
 
 
 def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = None,
-          device: str = "cpu", epochs: int | None = None, progress: bool = True) -> MGTR:
-    """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model."""
+          device: str = "cpu", epochs: int | None = None, progress: bool = True,
+          precision: str = "fp32") -> MGTR:
+    """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model.
+
+    ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed."""
+    chosen = resolve_precision(precision, device)
+    if progress:
+        tqdm.write(f"precision: {chosen.name} ({chosen.reason})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = seed_everything(config.train.seed)
@@ -100,7 +107,8 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
         total, count, start = 0.0, 0, time.perf_counter()
         for i in bar:
             batch = collate([samples[j] for j in order[i: i + size]], config.inputs).to(device)
-            loss = model.loss(batch)
+            with autocast(chosen, device):
+                loss = model.loss(batch)
             opt.zero_grad()
             loss["total"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
@@ -116,13 +124,17 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     return model.eval()
 
 
-def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16) -> Predictions:
-    """6 world-frame trajectories per agent to predict of every scenario, with probabilities."""
+def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16,
+                      precision: str = "fp32") -> Predictions:
+    """6 world-frame trajectories per agent to predict of every scenario, with probabilities
+    (``precision`` as in ``train``)."""
     cfg = model.config.inputs
     samples = [s for scenario in scenarios for s in scene_samples(scenario, cfg)]
     device = next(model.parameters()).device
-    parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
-             for i in range(0, len(samples), batch_size)]
+    chosen = resolve_precision(precision, device)
+    with autocast(chosen, device):
+        parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
+                 for i in range(0, len(samples), batch_size)]
     return Predictions(np.concatenate([p.scenario_id for p in parts]),
                        np.concatenate([p.track_id for p in parts]),
                        np.concatenate([p.trajectory for p in parts]),

@@ -17,6 +17,7 @@ from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.losses import assign_modes, gmm_nll
 from mgtr_ref.model.mgtr import ABLATION_ROWS, MGTR, ablation, paper, tiny
 from mgtr_ref.predictions import Predictions
+from mgtr_ref.runtime import Precision, autocast
 from mgtr_ref.training import load_checkpoint
 
 SAMPLES = "data_samples/handmade_intersection.tfrecord"
@@ -206,15 +207,17 @@ def test_every_parameter_gets_a_gradient(tiny_model):
     assert silent == []
 
 
-def test_one_batch_can_be_overfit(tiny_model):
-    """200 steps on one batch of 4 targets: the most probable mode ends within 1 m of every
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_one_batch_can_be_overfit(tiny_model, precision):
+    """300 steps on one batch of 4 targets: the most probable mode ends within 1 m of every
     true endpoint, and the GMM term has fallen below a perfect 1 m fit's NLL."""
     model, batch = tiny_model
     torch.manual_seed(0)
     model = MGTR(model.config, model.decoder.goals)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
-    for _ in range(200):
-        loss = model.loss(batch)
+    for _ in range(300):
+        with autocast(Precision(precision, ""), "cpu"):
+            loss = model.loss(batch)
         opt.zero_grad()
         loss["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)

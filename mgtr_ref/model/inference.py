@@ -50,6 +50,7 @@ def to_world(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> t
 
 def select_modes(logits, trajectories, target_types, nms_distance, num_modes: int):
     """(B, K), (B, K, T, 7) -> (B, M, T, 2) agent-frame means and (B, M) probabilities."""
+    logits, trajectories = logits.float(), trajectories.float()            # fp32 under autocast
     probs = torch.softmax(logits, -1)
     table = torch.tensor(nms_distance, device=logits.device)
     threshold = table[goal_type_index(target_types)]                      # (B,)

@@ -106,6 +106,7 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
     denom = has_future.sum().clamp(min=1)
     parts = {"gmm": 0.0, "velocity": 0.0, "cls": 0.0}
     for logits, trajectory in zip(dec.logits, dec.trajectories, strict=True):  # every layer
+        logits, trajectory = logits.float(), trajectory.float()           # fp32 under autocast
         mode = assign_modes(config.assignment, goals, trajectory.detach(), future,
                             mask.bool())                                    # (B,)
         chosen = trajectory[torch.arange(len(mode)), mode]                 # (B, T, 7)
@@ -115,7 +116,7 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
         cls = torch.nn.functional.cross_entropy(logits, mode, reduction="none")
         for name, value in (("gmm", gmm), ("velocity", vel), ("cls", cls)):
             parts[name] = parts[name] + (value * has_future).sum() / denom / len(dec.logits)
-    aux = future_state_loss(enc.future_states, batch.agent_future, batch.agent_future_mask,
+    aux = future_state_loss(enc.future_states.float(), batch.agent_future, batch.agent_future_mask,
                             batch.agent_token_mask)
     total = (config.gmm_weight * parts["gmm"] + config.velocity_weight * parts["velocity"]
              + config.cls_weight * parts["cls"] + config.aux_weight * aux)

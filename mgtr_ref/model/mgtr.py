@@ -133,9 +133,11 @@ class MGTR(nn.Module):
         return enc, dec
 
     def loss(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The training loss; under autocast the forward runs in bf16, the loss in fp32."""
         enc, dec = self(batch)
         goals = self.decoder.goals_for(batch.agent_types[:, 0])
-        return mgtr_loss(batch, enc, dec, goals, self.config.loss)
+        with torch.autocast(device_type=batch.agent_features.device.type, enabled=False):
+            return mgtr_loss(batch, enc, dec, goals, self.config.loss)
 
     @torch.no_grad()
     def predict(self, batch: Batch) -> Predictions:
