@@ -1,55 +1,207 @@
-"""Training throughput (samples/s) of the MGTR presets on the CPU, on the included scenes.
+"""Training throughput of the MGTR presets: samples/s, GFLOP per sample, and the share of the
+CPU's (or GPU's) matrix-multiply rate that a training step reaches, measured in one run.
 
-    python benchmarks/train_speed.py [--presets tiny laptop] [--steps 10]
+    python benchmarks/train_speed.py [--presets tiny laptop paper] [--precisions fp32 bf16]
+                                     [--steps 5] [--reference] [--baseline REV] [--device cpu]
 
-Each preset trains for ``--steps`` optimiser steps (after 2 warm-up steps) on batches of its own
-batch size drawn from the included sample scenes, with intention goals spread at random (the
-goals do not change the cost). Prints samples/s and seconds per step, forward + backward + AdamW.
+For each preset and precision, one batch of the preset's batch size is drawn from the sample
+town's scenes (with LiDAR), and ``--steps`` AdamW steps (after 2 warm-up steps) are timed,
+forward + backward + optimiser; the median step is reported. Printed per row:
+
+* ``samples/s`` and ``s/step``;
+* ``GFLOP/sample``: matrix-multiply FLOPs of forward + backward per sample, counted by
+  ``torch.utils.flop_counter`` on the **reference** path (the useful work, the same for every
+  implementation of the same function);
+* ``GFLOP/s`` achieved, and ``of mm``: that rate over the rate of a 2048 x 2048 matrix product
+  of the same precision, measured in the same run.
+
+``--reference`` adds rows for the kept reference paths (``PolylineEncoder.reference`` in place of
+its packed forward), so a speed-up is a ratio measured side by side. ``--baseline REV`` adds rows
+for the package as it was at git revision ``REV`` (checked out in a temporary worktree and run
+in a subprocess right after, on the same machine): the speed-up against an earlier version.
+Run it alone: another process on the same cores slows every row several-fold.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from contextlib import nullcontext
 from pathlib import Path
-
-import numpy as np
-import torch
-
-from mgtr_ref.inputs.sample import collate, scene_samples
-from mgtr_ref.io import read_scenarios
-from mgtr_ref.model.mgtr import MGTR, PRESETS
+from unittest import mock
 
 ROOT = Path(__file__).resolve().parents[1]
+TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
+
+
+def matmul_rate(dtype, device: str, size: int = 2048, repeat: int = 5) -> float:
+    """FLOP/s of a size x size matrix product in ``dtype`` (best of ``repeat``)."""
+    import torch
+
+    a = torch.randn(size, size, device=device).to(dtype)
+    b = torch.randn(size, size, device=device).to(dtype)
+    best = float("inf")
+    for _ in range(repeat + 1):
+        if device == "cuda":
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        a @ b
+        if device == "cuda":
+            torch.cuda.synchronize()
+        best = min(best, time.perf_counter() - t)
+    return 2 * size ** 3 / best
+
+
+def _reference_paths():
+    """Patch the fast paths back to their kept references (``--reference`` rows); a revision
+    from before the fast paths has nothing to patch."""
+    from mgtr_ref.model.polyline_encoder import PolylineEncoder
+
+    if not hasattr(PolylineEncoder, "reference"):
+        return nullcontext()
+    return mock.patch.object(PolylineEncoder, "forward", PolylineEncoder.reference)
+
+
+def measure(preset: str, precision: str, steps: int, device: str, reference: bool) -> dict:
+    """One row: time ``steps`` training steps of ``preset`` (module docstring)."""
+    import numpy as np
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from mgtr_ref.inputs.sample import collate, scene_samples
+    from mgtr_ref.io import read_scenarios
+    from mgtr_ref.model.mgtr import MGTR, PRESETS
+
+    cfg = PRESETS[preset]()
+    samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
+    size = cfg.train.batch_size
+    batch = collate([samples[i % len(samples)] for i in range(size)], cfg.inputs).to(device)
+    torch.manual_seed(0)
+    goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
+    model = MGTR(cfg, goals.astype(np.float32)).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
+    cast = (torch.autocast(device_type=device, dtype=torch.bfloat16) if precision == "bf16"
+            else nullcontext())
+
+    def step():
+        with cast:
+            loss = model.loss(batch)["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if device == "cuda":
+            torch.cuda.synchronize()
+
+    with _reference_paths():  # the useful FLOPs: counted once, on the reference path
+        counter = FlopCounterMode(display=False)
+        with counter:
+            step()
+    with _reference_paths() if reference else nullcontext():
+        for _ in range(2):
+            step()
+        times = []
+        for _ in range(steps):
+            t = time.perf_counter()
+            step()
+            times.append(time.perf_counter() - t)
+    seconds = statistics.median(times)
+    flops = counter.get_total_flops() / size
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    return {"preset": preset, "precision": precision, "path": "reference" if reference else
+            "fast", "batch": size, "s_per_step": seconds, "samples_per_s": size / seconds,
+            "gflop_per_sample": flops / 1e9, "gflop_per_s": flops * size / seconds / 1e9,
+            "mm_gflop_per_s": matmul_rate(dtype, device) / 1e9}
+
+
+def _print(row: dict, label: str) -> None:
+    if "error" in row:
+        print(f"{label:<10}{row['preset']:>7} {row['precision']:>5} {row['path']:>9}  "
+              f"does not run: {row['error']}", flush=True)
+        return
+    print(f"{label:<10}{row['preset']:>7} {row['precision']:>5} {row['path']:>9}  "
+          f"{row['samples_per_s']:7.1f} samples/s {row['s_per_step']:7.3f} s/step  "
+          f"{row['gflop_per_sample']:6.2f} GFLOP/sample {row['gflop_per_s']:7.1f} GFLOP/s  "
+          f"of mm {row['gflop_per_s'] / row['mm_gflop_per_s']:.2f} "
+          f"(mm {row['mm_gflop_per_s']:.0f} GFLOP/s)", flush=True)
+
+
+def _baseline(rev: str, args) -> list[dict]:
+    """The same rows for the package at git revision ``rev`` (its own worktree)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree),
+                        rev], check=True)
+        try:
+            cmd = [sys.executable, __file__, "--package-root", str(tree), "--json",
+                   "--steps", str(args.steps), "--device", args.device, "--presets",
+                   *args.presets, "--precisions", *args.precisions]
+            out = subprocess.run(cmd, check=True, stdout=subprocess.PIPE, text=True).stdout
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(tree)], check=True)
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--presets", nargs="+", default=["tiny", "laptop"], choices=sorted(PRESETS))
-    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--presets", nargs="+", default=["tiny", "laptop"])
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"],
+                    choices=["fp32", "bf16"])
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--reference", action="store_true", help="add the reference-path rows")
+    ap.add_argument("--baseline", metavar="REV", help="add rows for git revision REV")
+    ap.add_argument("--package-root", help=argparse.SUPPRESS)
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    scenes = read_scenarios(ROOT / "data_samples" / "handmade_intersection.tfrecord")
-    print(f"{torch.get_num_threads()} threads")
-    for name in args.presets:
-        cfg = PRESETS[name]()
-        torch.manual_seed(0)
-        goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
-        model = MGTR(cfg, goals.astype(np.float32))
-        opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
-        samples = [s for scene in scenes for s in scene_samples(scene, cfg.inputs)]
-        size = cfg.train.batch_size
-        batch = collate([samples[i % len(samples)] for i in range(size)], cfg.inputs)
-        for step in range(args.steps + 2):
-            if step == 2:
-                t0 = time.perf_counter()
-            loss = model.loss(batch)["total"]
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        seconds = (time.perf_counter() - t0) / args.steps
-        params = sum(p.numel() for p in model.parameters())
-        print(f"{name:>7}: {params:>11,d} parameters, batch {size}, {seconds:.3f} s/step, "
-              f"{size / seconds:.1f} samples/s")
+    if args.package_root:                       # a baseline subprocess: that tree's package
+        sys.path.insert(0, args.package_root)
+        global TOWN
+        TOWN = Path(args.package_root) / "data_samples" / "town" / TOWN.name
+    import torch
+
+    if not args.json:
+        print(f"{torch.get_num_threads()} threads, torch {torch.__version__}, {args.device}")
+    rows = []
+    for preset in args.presets:
+        for precision in args.precisions:
+            for reference in ([False, True] if args.reference and not args.package_root
+                              else [False]):
+                if args.package_root:
+                    try:
+                        row = measure(preset, precision, args.steps, args.device, False)
+                    except Exception as exc:  # noqa: BLE001 (an old revision may not run bf16)
+                        row = {"preset": preset, "precision": precision,
+                               "error": f"{type(exc).__name__}: {exc}"[:200]}
+                    row["path"] = "baseline"
+                    print(json.dumps(row), flush=True)
+                    continue
+                row = measure(preset, precision, args.steps, args.device, reference)
+                rows.append(row)
+                _print(row, "")
+    if args.baseline and not args.package_root:
+        base = _baseline(args.baseline, args)
+        for row in base:
+            _print(row, args.baseline[:9])
+        rows += [row for row in base if "error" not in row]
+    _print_ratios(rows)
+
+
+def _print_ratios(rows: list[dict]) -> None:
+    """Speed-ups measured in this run: each fast row against the reference and baseline rows
+    of the same preset in fp32 (the step as it was)."""
+    for fast in (r for r in rows if r["path"] == "fast"):
+        for other in rows:
+            if (other["preset"] == fast["preset"] and other["path"] != "fast"
+                    and other["precision"] == "fp32"):
+                print(f"{fast['preset']}: {fast['precision']} fast path is "
+                      f"{other['s_per_step'] / fast['s_per_step']:.2f}x the fp32 "
+                      f"{other['path']} step")
 
 
 if __name__ == "__main__":
