@@ -24,7 +24,9 @@ stable contract for scripts):
     has_lidar              bool  a LiDAR sweep (ours) or WOMD-LiDAR range images are present
 
 Errors (a missing file, a corrupt record) print one line naming the file, the record and its
-byte offset, and exit with status 2; nothing is printed on stdout then. ``info
+byte offset, and exit with status 2; nothing is printed on stdout then. Every command refuses,
+before it works, counts that are not positive, unknown devices, and an output that is the same
+file as one of its inputs (``mgtr_ref.cli_checks``). ``info
 --skip-corrupt`` summarises the good records instead and lists the skipped ones on stderr.
 
 Deviations from the paper: none (not part of the paper).
@@ -37,6 +39,7 @@ import sys
 import warnings
 from collections import Counter
 
+from mgtr_ref.cli_checks import refuse_overwriting_inputs
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
 from mgtr_ref.lidar_net.cli import add_command as add_pretrain_command
@@ -112,7 +115,11 @@ def _info(args) -> None:
 def _show(args) -> None:
     from mgtr_ref.viz import save_scenario_png
 
+    refuse_overwriting_inputs({"--out": args.out}, {"FILE": args.file})
     scenario = read_scenario(args.file, args.scenario)
+    if args.step is not None and not 0 <= args.step < scenario.num_steps:
+        raise ValueError(f"--step {args.step}: scenario {scenario.scenario_id} has steps 0 to "
+                         f"{scenario.num_steps - 1}")
     save_scenario_png(scenario, args.out, lidar=not args.no_lidar, time_index=args.step)
     print(f"wrote {args.out} (scenario {scenario.scenario_id})")
 

@@ -15,9 +15,9 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
-import json
 import sys
 
+from mgtr_ref.cli_checks import finite_json, refuse_overwriting_inputs
 from mgtr_ref.metrics import METRICS, compute_motion_metrics, load_inputs
 
 
@@ -26,7 +26,7 @@ def _print_result(result, as_json: bool, averages: bool) -> None:
         out = result.official_dict()
         if averages:
             out["average"] = {m: result.average(m) for m in METRICS}
-        print(json.dumps(out, indent=1))
+        print(finite_json(out, indent=1))   # NaN / Infinity are not JSON: null
     else:
         print(result.table())
 
@@ -63,6 +63,7 @@ def _submit(args) -> None:
                           authors=tuple(args.authors), affiliation=args.affiliation,
                           description=args.description, method_link=args.method_link,
                           uses_lidar_data=not args.no_lidar)
+    refuse_overwriting_inputs({"--out": args.out}, {"--predictions": args.predictions})
     predictions = Predictions.load(args.predictions)
     write_submission(args.out, predictions, info)
     print(f"wrote {args.out}: {len(predictions)} agent(s) in "

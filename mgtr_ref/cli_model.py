@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtr_ref.cli_checks import check_device, positive_int, refuse_overwriting_inputs
+
 PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
 
 
@@ -35,6 +37,7 @@ def _goals(args) -> None:
     from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type, save_goals
     from mgtr_ref.training import read_all
 
+    refuse_overwriting_inputs({"--out": args.out}, {"--data": args.data})
     goals = compute_goals(endpoints_by_type(read_all(args.data)), args.k, args.seed)
     save_goals(args.out, goals)
     print(f"wrote {args.out}: {goals.shape[1]} goals for vehicle, pedestrian, cyclist")
@@ -76,6 +79,9 @@ def _train(args) -> None:
 
     from mgtr_ref.runtime import configure_threads
 
+    check_device(args.device)
+    refuse_overwriting_inputs({"--out": Path(args.out) / "checkpoint.pt"},
+                              {"--data": args.data, "--goals": args.goals})
     configure_threads()
     goals = load_goals(args.goals) if args.goals else None
     model = train(_config(args), args.data, args.out, goals=goals, device=args.device,
@@ -90,9 +96,15 @@ def _predict(args) -> None:
 
     from mgtr_ref.runtime import configure_threads
 
+    check_device(args.device)
+    inputs = {"--data": args.data, "--checkpoint": args.checkpoint}
+    refuse_overwriting_inputs({"--out": args.out}, inputs)
     configure_threads()
     model = load_checkpoint(args.checkpoint, args.device)
     scenarios = read_all(args.data)
+    for scenario in scenarios if args.png else []:  # every picture, before any work
+        refuse_overwriting_inputs({"--png": Path(args.png) / f"{scenario.scenario_id}.png"},
+                                  inputs)
     predictions = predict_scenarios(model, scenarios, precision=args.precision)
     predictions.save(args.out)
     print(f"wrote {args.out}: {len(predictions)} agent(s) in {len(scenarios)} scenario(s)")
@@ -116,7 +128,8 @@ def add_commands(sub) -> None:
 
     goals = sub.add_parser("goals", help="K-means intention goals from a training split")
     goals.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
-    goals.add_argument("--k", type=int, default=64, help="goals per agent type (paper: 64)")
+    goals.add_argument("--k", type=positive_int, default=64,
+                       help="goals per agent type (paper: 64)")
     goals.add_argument("--seed", type=int, default=0)
     goals.add_argument("--out", required=True, help=".npz file to write")
     goals.set_defaults(run=_goals)
@@ -131,7 +144,7 @@ def add_commands(sub) -> None:
         else:
             p.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
             p.add_argument("--out", required=True, help="run directory")
-            p.add_argument("--epochs", type=int, help="override the preset's epochs")
+            p.add_argument("--epochs", type=positive_int, help="override the preset's epochs")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
             p.add_argument("--device", default="cpu", help="cpu or cuda")
             p.add_argument("--precision", choices=PRECISIONS, default="auto",

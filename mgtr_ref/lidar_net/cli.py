@@ -12,7 +12,11 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
+import os
 import sys
+from pathlib import Path
+
+from mgtr_ref.cli_checks import positive_float, positive_int, refuse_overwriting_inputs
 
 
 def add_command(sub) -> None:
@@ -21,9 +25,10 @@ def add_command(sub) -> None:
     p.add_argument("--train", nargs="+", required=True,
                    help="simulate output directories (or TFRecord files) to train on")
     p.add_argument("--val", nargs="+", required=True, help="sweeps of towns not in --train")
-    p.add_argument("--epochs", type=int, help="passes over the training sweeps (default 12)")
-    p.add_argument("--batch", type=int, help="sweeps per step (default 4)")
-    p.add_argument("--lr", type=float, help="AdamW learning rate (default 3e-3)")
+    p.add_argument("--epochs", type=positive_int,
+                   help="passes over the training sweeps (default 12)")
+    p.add_argument("--batch", type=positive_int, help="sweeps per step (default 4)")
+    p.add_argument("--lr", type=positive_float, help="AdamW learning rate (default 3e-3)")
     p.add_argument("--seed", type=int, help="seed of weights, order and augmentation (0)")
     p.add_argument("--out", required=True, help="checkpoint to write (+ .json report)")
     p.set_defaults(run=_run)
@@ -43,6 +48,12 @@ def _run(args) -> None:
     if shared:
         raise ValueError(f"--train and --val share {len(shared)} file(s), e.g. {shared[0]}: "
                          f"validate on other towns (name the split's files)")
+    out = Path(args.out)
+    refuse_overwriting_inputs({"--out": out, "--out (report)": out.with_name(out.name + ".json")},
+                              {"--train": train, "--val": val})
+    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
+        raise ValueError(f"--out {out}: {out.parent} is not a writable directory (checked "
+                         "before training, so that no training is lost)")
     meta = pretrain(train, val, args.out, config, command="mgtr-ref " + " ".join(sys.argv[1:]))
     for name, value in meta["val_iou"].items():
         print(f"{name:>18} {value:.3f}")

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtr_ref.cli_checks import positive_int
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
 from mgtr_ref.town.network import build_network, load_network, random_town
@@ -206,12 +207,14 @@ LAPTOP_SPLITS = {"train": 4000, "val": 500, "test": 500}
 def add_command(sub) -> None:
     """Register ``mgtr-ref simulate`` on an argparse subparsers object."""
     p = sub.add_parser("simulate", help="simulate sample-town scenes (SUMO traffic + LiDAR)")
-    p.add_argument("--scenes", type=int, default=24, help="scenes to write (one split)")
+    p.add_argument("--scenes", type=positive_int, default=24,
+                   help="scenes to write (one split)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", default="train", help="split name: train, val, test, samples")
     p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
-    p.add_argument("--workers", type=int, default=2, help="parallel worker processes")
-    p.add_argument("--scenes-per-town", type=int, default=SimulationConfig().scenes_per_town,
+    p.add_argument("--workers", type=positive_int, default=2, help="parallel worker processes")
+    p.add_argument("--scenes-per-town", type=positive_int,
+                   default=SimulationConfig().scenes_per_town,
                    help="scenes cut from each town (fewer: more towns)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(run=_run)

@@ -1,0 +1,118 @@
+"""Checks every ``mgtr-ref`` command makes before it works (torch-free, imported by all CLIs).
+
+* ``positive_int``, ``positive_float``: argparse types that refuse 0, negatives and
+  non-numbers with a message naming the flag (argparse adds it).
+* ``refuse_overwriting_inputs``: an output that is the same file as an input (``--out`` equal to
+  ``--data``, a checkpoint, the predictions, a training file), or a directory that holds one,
+  is refused before anything is written: the input would be destroyed.
+* ``check_device``: ``cpu``, ``cuda`` or ``cuda:N`` that exists; anything else is an error.
+* ``finite_json``: JSON text without ``NaN`` / ``Infinity`` (not JSON): non-finite numbers
+  become ``null``.
+
+Every failure is a ``ValueError`` whose message names the flag and the path, which the command
+line prints as one line with exit status 2.
+
+Deviations from the paper: none (not part of the paper).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+from typing import Iterable
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _inside(path: Path, directory: Path) -> bool:
+    try:
+        return directory.is_dir() and path.resolve().is_relative_to(directory.resolve())
+    except OSError:
+        return False
+
+
+def refuse_overwriting_inputs(outputs: dict[str, str | os.PathLike | None],
+                              inputs: dict[str, Iterable[str | os.PathLike] | str | None],
+                              directories: Iterable[str] = ()) -> None:
+    """Raise ``ValueError`` when an output would replace an input (module docstring).
+
+    ``outputs``: flag -> path written (``None`` skipped); ``inputs``: flag -> path(s) read;
+    ``directories``: the output flags that name a directory written into."""
+    dirs = set(directories)
+    for out_flag, out in outputs.items():
+        if out is None:
+            continue
+        out = Path(out)
+        for in_flag, paths in inputs.items():
+            if paths is None:
+                continue
+            for path in [paths] if isinstance(paths, (str, os.PathLike)) else paths:
+                path = Path(path)
+                if _same(out, path):
+                    raise ValueError(f"{out_flag} {out} is the same file as {in_flag} {path}: "
+                                     f"writing it would destroy the input")
+                if out_flag in dirs and _inside(path, out):
+                    raise ValueError(f"{out_flag} {out} holds {in_flag} {path}: writing into "
+                                     f"it could destroy the input; choose another directory")
+
+
+def check_device(device: str) -> str:
+    """``cpu``, or a CUDA device that exists here (torch is imported only for CUDA)."""
+    if device == "cpu":
+        return device
+    if device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit()):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {device}: no CUDA device is available here "
+                             "(use --device cpu)")
+        index = int(device[5:]) if ":" in device else 0
+        if index >= torch.cuda.device_count():
+            raise ValueError(f"--device {device}: only {torch.cuda.device_count()} CUDA "
+                             "device(s) here")
+        return device
+    raise ValueError(f"--device {device!r}: expected cpu, cuda or cuda:N")
+
+
+def _finite(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def finite_json(value, **kwargs) -> str:
+    """``json.dumps`` with non-finite floats as ``null`` (strict JSON; module docstring)."""
+    return json.dumps(_finite(value), allow_nan=False, **kwargs)

@@ -1,0 +1,132 @@
+"""The command line against its user's mistakes: bad counts and devices are refused with a
+message naming the flag, and no output may replace one of the command's inputs."""
+import hashlib
+import json
+import shutil
+
+import pytest
+
+from mgtr_ref.cli import main
+
+SAMPLES = "data_samples/handmade_intersection.tfrecord"
+
+
+def _run(argv, capsys) -> tuple[int, str]:
+    try:
+        code = main(argv)
+    except SystemExit as stop:                       # argparse refuses a flag's value
+        code = stop.code
+    return code, capsys.readouterr().err
+
+
+def _md5(path) -> str:
+    return hashlib.md5(open(path, "rb").read()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A copy of the samples, a 1-epoch tiny checkpoint and its predictions."""
+    root = tmp_path_factory.mktemp("cli")
+    data = root / "scenes.tfrecord"
+    shutil.copy(SAMPLES, data)
+    assert main(["train", "--preset", "tiny", "--data", str(data), "--out", str(root / "run"),
+                 "--epochs", "1", "--precision", "fp32"]) == 0
+    checkpoint = root / "run" / "checkpoint.pt"
+    predictions = root / "p.npz"
+    assert main(["predict", "--checkpoint", str(checkpoint), "--data", str(data),
+                 "--out", str(predictions), "--precision", "fp32"]) == 0
+    return root, data, checkpoint, predictions
+
+
+BAD_FLAGS = [
+    (["train", "--preset", "tiny", "--data", "{data}", "--out", "{root}/x", "--epochs", "0"],
+     "--epochs: must be a positive integer, got 0"),
+    (["train", "--preset", "tiny", "--data", "{data}", "--out", "{root}/x", "--epochs", "-1"],
+     "--epochs: must be a positive integer, got -1"),
+    (["train", "--preset", "tiny", "--data", "{data}", "--out", "{root}/x", "--device", "gpu"],
+     "--device 'gpu': expected cpu, cuda or cuda:N"),
+    (["goals", "--data", "{data}", "--k", "0", "--out", "{root}/g.npz"],
+     "--k: must be a positive integer, got 0"),
+    (["lidar-pretrain", "--train", "{data}", "--val", "{data}", "--out", "{root}/x.pt",
+      "--batch", "-2"], "--batch: must be a positive integer, got -2"),
+    (["lidar-pretrain", "--train", "{data}", "--val", "{data}", "--out", "{root}/x.pt",
+      "--batch", "0"], "--batch: must be a positive integer, got 0"),
+    (["lidar-pretrain", "--train", "{data}", "--val", "{data}", "--out", "{root}/x.pt",
+      "--lr", "0"], "--lr: must be a positive number, got 0"),
+    (["simulate", "--scenes", "0", "--out", "{root}/s"],
+     "--scenes: must be a positive integer, got 0"),
+    (["simulate", "--workers", "0", "--out", "{root}/s"],
+     "--workers: must be a positive integer, got 0"),
+    (["show", "{data}", "--out", "{root}/x.png", "--step", "-1"],
+     "--step -1: scenario handmade_0000 has steps 0 to 90"),
+    (["show", "{data}", "--out", "{root}/x.png", "--step", "91"],
+     "--step 91: scenario handmade_0000 has steps 0 to 90"),
+]
+
+
+@pytest.mark.parametrize("argv, message", BAD_FLAGS, ids=[" ".join(a[:1] + a[-2:])
+                                                           for a, _ in BAD_FLAGS])
+def test_bad_flags_are_refused_with_the_flag_named(run, capsys, argv, message):
+    root, data, _, _ = run
+    argv = [a.format(root=root, data=data) for a in argv]
+    code, err = _run(argv, capsys)
+    assert code == 2 and message in err, err
+    assert not (root / "x").exists() and not (root / "s").exists()     # nothing was written
+
+
+OVERWRITES = [
+    (["predict", "--checkpoint", "{checkpoint}", "--data", "{data}", "--out", "{data}"],
+     "data", "--out {data} is the same file as --data {data}"),
+    (["predict", "--checkpoint", "{checkpoint}", "--data", "{data}", "--out", "{checkpoint}"],
+     "checkpoint", "is the same file as --checkpoint"),
+    (["submit", "--predictions", "{predictions}", "--account", "a", "--method", "m",
+      "--out", "{predictions}"], "predictions", "is the same file as --predictions"),
+    (["lidar-pretrain", "--train", "{data}", "--val", "{root}/other.tfrecord",
+      "--out", "{data}"], "data", "is the same file as --train"),
+    (["goals", "--data", "{data}", "--out", "{data}"], "data", "is the same file as --data"),
+    (["show", "{data}", "--out", "{data}"], "data", "is the same file as FILE"),
+]
+
+
+@pytest.mark.parametrize("argv, victim, message", OVERWRITES,
+                         ids=[a[0] + " " + v for a, v, _ in OVERWRITES])
+def test_an_output_never_replaces_an_input(run, capsys, argv, victim, message):
+    root, data, checkpoint, predictions = run
+    shutil.copy(data, root / "other.tfrecord")
+    paths = {"root": root, "data": data, "checkpoint": checkpoint, "predictions": predictions}
+    before = _md5(paths[victim])
+    code, err = _run([a.format(**paths) for a in argv], capsys)
+    assert code == 2 and message.format(**paths) in err, err
+    assert _md5(paths[victim]) == before                                  # the input is intact
+
+
+def test_predict_refuses_a_picture_that_would_replace_an_input(run, capsys, tmp_path):
+    root, data, checkpoint, _ = run
+    named_like_a_picture = tmp_path / "handmade_0000.png"
+    shutil.copy(data, named_like_a_picture)
+    before = _md5(named_like_a_picture)
+    code, err = _run(["predict", "--checkpoint", str(checkpoint), "--data",
+                      str(named_like_a_picture), "--out", str(tmp_path / "p.npz"),
+                      "--png", str(tmp_path)], capsys)
+    assert code == 2 and "--png" in err and "same file as --data" in err
+    assert _md5(named_like_a_picture) == before and not (tmp_path / "p.npz").exists()
+
+
+def test_evaluate_json_is_strict_json(run, capsys):
+    root, data, _, predictions = run
+    assert main(["evaluate", "--predictions", str(predictions), "--data", str(data),
+                 "--json"]) == 0
+    text = capsys.readouterr().out
+
+    def refuse(constant):
+        raise AssertionError(f"not JSON: {constant}")
+
+    parsed = json.loads(text, parse_constant=refuse)
+    assert set(parsed) >= {"minADE", "mAP", "average"}
+
+
+def test_finite_json_turns_non_finite_numbers_into_null():
+    from mgtr_ref.cli_checks import finite_json
+
+    assert json.loads(finite_json({"a": float("inf"), "b": [1.0, float("nan")]})) == {
+        "a": None, "b": [1.0, None]}
