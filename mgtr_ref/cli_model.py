@@ -84,6 +84,10 @@ def _train(args) -> None:
                               {"--data": args.data, "--goals": args.goals})
     configure_threads()
     goals = load_goals(args.goals) if args.goals else None
+    wanted = _config(args).decoder.num_goals
+    if goals is not None and goals.shape[1] != wanted:
+        raise ValueError(f"--goals {args.goals}: {goals.shape[1]} goals per type, the "
+                         f"--preset {args.preset} model needs K = {wanted}")
     model = train(_config(args), args.data, args.out, goals=goals, device=args.device,
                   epochs=args.epochs, precision=args.precision)
     last = model.history[-1]

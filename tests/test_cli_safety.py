@@ -4,6 +4,7 @@ import hashlib
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from mgtr_ref.cli import main
@@ -130,3 +131,64 @@ def test_finite_json_turns_non_finite_numbers_into_null():
 
     assert json.loads(finite_json({"a": float("inf"), "b": [1.0, float("nan")]})) == {
         "a": None, "b": [1.0, None]}
+
+
+def _with_nan(tmp_path, where: str):
+    import copy
+
+    from mgtr_ref.io import read_scenarios, write_scenarios
+
+    scenes = read_scenarios(SAMPLES)
+    bad = copy.deepcopy(scenes[1])
+    if where == "valid state":
+        bad.tracks.states[3, 10, 7] = float("nan")                     # vx of a valid step
+        assert bad.tracks.valid[3, 10]
+    elif where == "invalid state":
+        t = np.flatnonzero(~bad.tracks.valid[0])
+        if len(t) == 0:
+            bad.tracks.valid[0, 0] = False
+            t = np.array([0])
+        bad.tracks.states[0, t[0], 0] = float("nan")
+    elif where == "lidar":
+        bad.lidar.points[5, 2] = float("inf")
+    else:
+        bad.map_features[2].polyline[0, 0] = float("nan")
+    path = tmp_path / f"{where.replace(' ', '_')}.tfrecord"
+    write_scenarios(path, [scenes[0], bad, scenes[2]])
+    return path
+
+
+@pytest.mark.parametrize("where, field", [
+    ("valid state", "field 'tracks[3] (id"),
+    ("lidar", "field 'lidar.points[5, 2]'"),
+    ("map", "field 'map_features[2]"),
+])
+def test_non_finite_data_is_named_by_file_record_and_field(tmp_path, capsys, where, field):
+    path = _with_nan(tmp_path, where)
+    code, err = _run(["info", str(path)], capsys)
+    assert code == 2 and str(path) in err and "record 1" in err and field in err, err
+    if where == "valid state":
+        assert "states[10].vx" in err
+    code, err = _run(["info", str(path), "--skip-corrupt"], capsys)
+    assert code == 0 and "skipped 1 corrupt record" in err
+
+
+def test_nan_at_an_invalid_step_is_padding_and_allowed(tmp_path, capsys):
+    path = _with_nan(tmp_path, "invalid state")
+    assert main(["info", str(path)]) == 0
+
+
+@pytest.mark.parametrize("goals, message", [
+    ("nan", "is not finite"), ("wrong_k", "goals per type, the --preset tiny model needs K = 8"),
+])
+def test_bad_goals_files_are_refused_before_training(run, capsys, tmp_path, goals, message):
+    root, data, _, _ = run
+    values = np.random.default_rng(0).normal(size=(3, 8 if goals == "nan" else 5, 2))
+    if goals == "nan":
+        values[1, 3, 0] = np.nan
+    path = tmp_path / "goals.npz"
+    np.savez(path, goals=values.astype(np.float32))
+    code, err = _run(["train", "--preset", "tiny", "--data", str(data), "--goals", str(path),
+                      "--out", str(tmp_path / "run")], capsys)
+    assert code == 2 and str(path) in err and message in err, err
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()

@@ -8,13 +8,47 @@ from __future__ import annotations
 import os
 from typing import Iterable, Iterator, Literal
 
+import numpy as np
+
 from mgtr_ref.io.tfrecord import (RecordError, SkipReport, TFRecordWriter, iter_records,
                                   warn_skipped)
 from mgtr_ref.io.womd_scenario import FieldError, decode_scenario, encode_scenario
 from mgtr_ref.io.womd_tf_example import decode_tf_example, is_tf_example
-from mgtr_ref.scenario import Scenario
+from mgtr_ref.scenario import STATE_FIELDS, Scenario
 
 Layout = Literal["auto", "scenario", "tf_example"]
+
+
+def _first_bad(values: np.ndarray) -> tuple | None:
+    """Index of the first non-finite value, or None."""
+    bad = np.argwhere(~np.isfinite(values))
+    return tuple(int(i) for i in bad[0]) if len(bad) else None
+
+
+def check_finite(scenario: Scenario) -> None:
+    """Raise ``FieldError`` naming the first NaN or infinite value the model would read: a
+    state of a valid track step, a map point, a LiDAR point or its pose (invalid steps are
+    WOMD padding and may hold anything)."""
+    tracks = scenario.tracks
+    states = np.where(tracks.valid[..., None], tracks.states, 0.0)                # (A, T, 9)
+    bad = _first_bad(states)
+    if bad is not None:
+        a, t, c = bad
+        raise FieldError(f"tracks[{a}] (id {int(tracks.ids[a])}).states[{t}].{STATE_FIELDS[c]}",
+                         f"{tracks.states[bad]} at a valid step (scenario "
+                         f"{scenario.scenario_id})")
+    for i, feature in enumerate(scenario.map_features):
+        for name in ("polyline", "polygon", "position"):
+            points = getattr(feature, name, None)
+            if points is not None and _first_bad(np.asarray(points, np.float64)) is not None:
+                raise FieldError(f"map_features[{i}] (id {feature.id}).{name}",
+                                 f"non-finite coordinates (scenario {scenario.scenario_id})")
+    if scenario.lidar is not None:
+        for name in ("points", "sensor_to_world"):
+            bad = _first_bad(np.asarray(getattr(scenario.lidar, name), np.float64))
+            if bad is not None:
+                raise FieldError(f"lidar.{name}{list(bad)}",
+                                 f"non-finite value (scenario {scenario.scenario_id})")
 
 
 def iter_scenarios(path: str | os.PathLike, layout: Layout = "auto",
@@ -33,6 +67,7 @@ def iter_scenarios(path: str | os.PathLike, layout: Layout = "auto",
             decode = decode_tf_example if layout == "tf_example" else decode_scenario
         try:
             scenario = decode(record.data)
+            check_finite(scenario)
         except FieldError as error:
             failure = RecordError(path, record.index, record.offset, str(error))
             if report is None:

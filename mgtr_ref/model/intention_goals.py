@@ -98,4 +98,7 @@ def load_goals(path) -> np.ndarray:
     goals = arrays["goals"]
     if goals.ndim != 3 or goals.shape[0] != 3 or goals.shape[2] != 2:
         raise ValueError(f"{path}: goals shape {goals.shape}, expected (3, K, 2)")
+    if not np.isfinite(goals).all():
+        t, k, _ = np.argwhere(~np.isfinite(goals))[0]
+        raise ValueError(f"{path}: goal {k} of {GOAL_TYPES[t].name.lower()} is not finite")
     return goals.astype(np.float32)
