@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from collections import Counter
@@ -148,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command: 0 on success; 2 with one line on stderr for a user's mistake (a bad
+    file, flag or value); 130 when interrupted (Ctrl-C). A bug keeps its traceback."""
     args = build_parser().parse_args(argv)
     try:
         args.run(args)
@@ -155,6 +158,17 @@ def main(argv: list[str] | None = None) -> int:
         message = error.args[0] if isinstance(error, KeyError) else str(error)
         print(f"mgtr-ref {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except (PermissionError, IsADirectoryError, NotADirectoryError) as error:
+        print(f"mgtr-ref {args.command}: error: {error.filename}: {error.strerror}",
+              file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # the reader went away (| head): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except KeyboardInterrupt:
+        print(f"mgtr-ref {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

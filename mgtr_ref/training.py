@@ -55,12 +55,16 @@ def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int) ->
 
 def load_checkpoint(path, device: str = "cpu") -> MGTR:
     """The model of a checkpoint written by ``train`` (refuses pickled objects)."""
-    try:
-        state = torch.load(path, map_location=device, weights_only=True)
+    try:  # mmap: tensors are mapped from the file, so a crafted size cannot allocate memory
+        state = torch.load(path, map_location=device, weights_only=True, mmap=True)
     except Exception as exc:  # noqa: BLE001 (torch raises several kinds)
         raise ValueError(f"{path}: not a weights-only MGTR checkpoint: {exc}") from exc
-    model = MGTR(MGTRConfig.from_dict(state["config"]), state["goals"])
-    model.load_state_dict(state["state_dict"])
+    try:
+        model = MGTR(MGTRConfig.from_dict(state["config"]), state["goals"])
+        model.load_state_dict(state["state_dict"])
+    except (KeyError, TypeError, RuntimeError, ValueError, AssertionError) as exc:
+        raise ValueError(f"{path}: not an MGTR checkpoint of this version of mgtr_ref "
+                         f"({type(exc).__name__}: {str(exc)[:200]})") from exc
     model.history = state.get("history", [])
     return model.to(device).eval()
 

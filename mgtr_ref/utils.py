@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import random
 import tempfile
+import zipfile
+import zlib
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -43,10 +45,32 @@ def atomic_file(path) -> Iterator:
         raise
 
 
+def _check_npz_members(path) -> None:
+    """Refuse an ``.npz`` whose arrays declare more bytes than the file holds (a crafted or
+    truncated header would otherwise ask for any amount of memory) or hold Python objects."""
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            with archive.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read_header(fh)
+                if dtype.hasobject:
+                    raise ValueError(f"array '{info.filename}' holds Python objects (pickles "
+                                     "are refused)")
+                declared = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+                if declared > info.file_size - fh.tell():
+                    raise ValueError(f"array '{info.filename}' declares shape {shape} of "
+                                     f"{dtype} ({declared:,} bytes) but holds "
+                                     f"{info.file_size - fh.tell():,}")
+
+
 def read_npz(path, error: type[Exception]) -> dict[str, np.ndarray]:
-    """All arrays of an ``.npz`` file (no pickles); ``error`` names the file when unreadable."""
+    """All arrays of an ``.npz`` file (no pickles); ``error`` names the file when unreadable:
+    missing, empty, truncated, not a zip, or with headers that do not match the data."""
     try:
+        _check_npz_members(path)
         with np.load(path, allow_pickle=False) as f:
             return {name: f[name] for name in f.files}
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise error(f"{path}: cannot read as .npz: {exc}") from exc

@@ -192,3 +192,54 @@ def test_bad_goals_files_are_refused_before_training(run, capsys, tmp_path, goal
                       "--out", str(tmp_path / "run")], capsys)
     assert code == 2 and str(path) in err and message in err, err
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("content", ["empty", "truncated", "text", "other_tensors"])
+def test_unreadable_checkpoints_are_named(run, capsys, tmp_path, content):
+    import torch
+
+    root, data, checkpoint, _ = run
+    bad = tmp_path / "bad.pt"
+    raw = checkpoint.read_bytes()
+    if content == "other_tensors":
+        torch.save({"weights": torch.zeros(3)}, bad)
+    else:
+        bad.write_bytes({"empty": b"", "truncated": raw[: len(raw) // 2],
+                         "text": b"not a checkpoint\n"}[content])
+    code, err = _run(["predict", "--checkpoint", str(bad), "--data", str(data),
+                      "--out", str(tmp_path / "p.npz")], capsys)
+    assert code == 2 and str(bad) in err and "checkpoint" in err, err
+    assert not (tmp_path / "p.npz").exists()
+
+
+@pytest.mark.parametrize("content", ["empty", "truncated", "huge_header"])
+def test_unreadable_npz_files_are_named(run, capsys, tmp_path, content):
+    import io
+    import zipfile
+
+    root, data, _, predictions = run
+    bad = tmp_path / "bad.npz"
+    if content == "huge_header":            # declares 8 PB of float64, holds 64 bytes
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                      "shape": (10 ** 9, 10 ** 6)})
+        with zipfile.ZipFile(bad, "w") as archive:
+            archive.writestr("trajectory.npy", header.getvalue() + b"\0" * 64)
+    else:
+        raw = predictions.read_bytes()
+        bad.write_bytes(b"" if content == "empty" else raw[: len(raw) // 2])
+    code, err = _run(["evaluate", "--predictions", str(bad), "--data", str(data)], capsys)
+    assert code == 2 and str(bad) in err and "cannot read as .npz" in err, err
+
+
+def test_a_closed_pipe_stops_quietly(tmp_path):
+    """``mgtr-ref info FILE | head -1``: no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    big = tmp_path / "many.tfrecord"
+    big.write_bytes(open(SAMPLES, "rb").read() * 20)                    # 60 scenes
+    proc = subprocess.run(f"'{sys.executable}' -m mgtr_ref.cli info '{big}' | head -1",
+                          shell=True, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.startswith("scenario handmade_0000")
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr

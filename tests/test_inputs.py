@@ -230,3 +230,21 @@ def test_collate_knows_every_field():
 
     names = {f.name for f in fields(AgentSample)} - {"scenario_id"}
     assert names == set(SCALAR_FIELDS) | set(TOKEN_KIND)
+
+
+def test_cache_is_keyed_by_content_and_survives_a_corrupt_entry(sample_scene, tmp_path):
+    """Two scenes with one id (another seed or split) get separate entries; an unreadable
+    entry is recomputed, with a warning, instead of failing or serving wrong samples."""
+    cfg = input_config.tiny()
+    cache = SampleCache(tmp_path, cfg)
+    other = copy.deepcopy(sample_scene)
+    target = other.tracks_to_predict[0].track_index
+    other.tracks.states[target, :, 0] += 5.0                            # same id, moved
+    a, b = cache.samples(sample_scene), cache.samples(other)
+    assert len(list(cache.directory.glob("*.npz"))) == 2
+    assert not np.array_equal(a[0].map_positions, b[0].map_positions)
+    entry = cache._path(sample_scene)
+    entry.write_bytes(entry.read_bytes()[:100])                          # torn by hand
+    with pytest.warns(UserWarning, match="unreadable"):
+        again = cache.samples(sample_scene)
+    np.testing.assert_array_equal(again[0].agent_features, a[0].agent_features)

@@ -14,6 +14,7 @@ Deviations from the paper: none beyond those of the modules it calls.
 from __future__ import annotations
 
 import hashlib
+import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -27,9 +28,9 @@ from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
 from mgtr_ref.lidar_net.extractor import weights_id
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
-from mgtr_ref.utils import atomic_file
+from mgtr_ref.utils import atomic_file, read_npz
 
-CACHE_VERSION = 4  # bump when the preprocessing changes, to invalidate old caches
+CACHE_VERSION = 5  # bump when the preprocessing changes, to invalidate old caches
 
 
 @dataclass
@@ -167,7 +168,8 @@ def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Ba
 
 
 class SampleCache:
-    """On-disk cache of ``scene_samples``: ``root/<config hash>/<scenario id>.npz``."""
+    """On-disk cache of ``scene_samples``: ``root/<config hash>/<scenario id>-<digest>.npz``,
+    keyed by the input config, the extractor's weights and the scene's content."""
 
     def __init__(self, root, config: InputConfig):
         self.config = config
@@ -176,22 +178,52 @@ class SampleCache:
         self.directory = Path(root) / key
         self.directory.mkdir(parents=True, exist_ok=True)
 
-    def _path(self, scenario_id: str) -> Path:
-        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scenario_id)
-        return self.directory / f"{safe}.npz"
+    def _path(self, scenario: Scenario) -> Path:
+        """``<id>-<content digest>.npz``: two scenes with one id (another seed, split or file)
+        never share an entry, and a changed scene is never served stale samples."""
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scenario.scenario_id)
+        return self.directory / f"{safe}-{content_digest(scenario)}.npz"
 
     def samples(self, scenario: Scenario) -> list[AgentSample]:
-        """Cached samples of ``scenario``, computed and written on the first request."""
-        path = self._path(scenario.scenario_id)
+        """Cached samples of ``scenario``, computed and written on the first request (and
+        again if the cached file cannot be read)."""
+        path = self._path(scenario)
         if path.exists():
-            with np.load(path, allow_pickle=False) as f:
-                n = int(f["count"])
+            try:
+                f = read_npz(path, ValueError)
                 return [AgentSample(scenario_id=scenario.scenario_id,
                                     **{fl.name: f[f"{i}/{fl.name}"] for fl in fields(AgentSample)
-                                       if fl.name != "scenario_id"}) for i in range(n)]
+                                       if fl.name != "scenario_id"})
+                        for i in range(int(f["count"]))]
+            except (ValueError, KeyError) as exc:
+                warnings.warn(f"sample cache {path} unreadable ({exc}); recomputing",
+                              stacklevel=2)
         samples = scene_samples(scenario, self.config)
         arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
                   for fl in fields(AgentSample) if fl.name != "scenario_id"}
         with atomic_file(path) as fh:
             np.savez(fh, count=len(samples), **arrays)
         return samples
+
+
+def content_digest(scenario: Scenario) -> str:
+    """16 hex digits of SHA-1 over everything the samples are made from: the id, the tracks,
+    the tracks to predict, the map, the signals and the LiDAR sweep."""
+    h = hashlib.sha1(scenario.scenario_id.encode())
+    t = scenario.tracks
+    for array in (t.ids, t.object_types, t.states, t.valid, scenario.timestamps_seconds,
+                  np.array([(r.track_index, r.difficulty) for r in scenario.tracks_to_predict]),
+                  np.array([scenario.current_time_index, scenario.sdc_track_index]),
+                  scenario.signals.step, scenario.signals.lane_id, scenario.signals.state,
+                  scenario.signals.stop_point):
+        h.update(np.ascontiguousarray(array).tobytes())
+    for feature in scenario.map_features:
+        h.update(repr(type(feature).__name__).encode())
+        for value in vars(feature).values():
+            h.update(np.ascontiguousarray(value).tobytes() if isinstance(value, np.ndarray)
+                     else repr(value).encode())
+    if scenario.lidar is not None:
+        for array in (scenario.lidar.points, scenario.lidar.labels,
+                      scenario.lidar.sensor_to_world):
+            h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()[:16]

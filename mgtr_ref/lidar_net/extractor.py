@@ -67,7 +67,7 @@ def load_checkpoint(path) -> tuple[LidarSegNet, dict]:
     if not path.is_file():
         raise CheckpointError(f"{path}: no such LiDAR extractor checkpoint")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
     except Exception as exc:  # noqa: BLE001 (pickle and torch raise several kinds)
         raise CheckpointError(f"{path}: not a weights-only checkpoint (torch.load with "
                               f"weights_only=True refused it: {type(exc).__name__})") from exc
