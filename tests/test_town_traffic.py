@@ -195,3 +195,58 @@ def test_every_sample_scene_has_an_agent_to_predict():
     scenes = read_scenarios("data_samples/town/samples.tfrecord-00000-of-00001")
     assert len(scenes) == 16
     assert all(1 <= len(s.tracks_to_predict) <= 8 for s in scenes)
+
+
+def test_a_rerun_replaces_its_split_and_a_failed_one_leaves_it(tmp_path, monkeypatch):
+    """Rerunning a split into a used folder leaves exactly the new shards and manifest (and
+    the other splits); a run that fails midway, or was killed, leaves the old split as it
+    was, and its hidden leftovers are never read as data."""
+    import json
+
+    from mgtr_ref.lidar_net.pretrain import tfrecords
+    from mgtr_ref.town import simulate as sim
+
+    config = sim.SimulationConfig(scenes_per_town=2, scenes_per_shard=1)
+    sim.simulate(tmp_path, 2, seed=3, split="val", config=config, progress=False)
+    sim.simulate(tmp_path, 1, seed=3, split="test", config=config, progress=False)
+    first = sorted(p.name for p in tmp_path.iterdir())
+    assert first == ["manifest_test.json", "manifest_val.json", "test.tfrecord-00000-of-00001",
+                     "val.tfrecord-00000-of-00002", "val.tfrecord-00001-of-00002"]
+    ids = [s.scenario_id for f in tfrecords(tmp_path) for s in read_scenarios(f)]
+    assert ids[0].startswith("test-s3-town") and ids[1].startswith("val-s3-town")
+    assert len(set(ids)) == 3
+
+    killed = tmp_path / ".simulate-val-killed.part"          # what a SIGKILL leaves behind
+    killed.mkdir()
+    (killed / "val.tfrecord-00000-of-00009").write_bytes(b"half a shard")
+    (tmp_path / ".val.tfrecord-00000-of-00002.xyz.part").write_bytes(b"torn")
+    before = {p.name: p.read_bytes() for p in tmp_path.glob("val*")}
+
+    def fail(out, *args):
+        (out / "val.tfrecord-00000-of-00001").write_bytes(b"new but unfinished")
+        raise RuntimeError("SUMO stopped")
+
+    monkeypatch.setattr(sim, "_simulate_into", fail)
+    with pytest.raises(RuntimeError, match="SUMO stopped"):
+        sim.simulate(tmp_path, 1, seed=4, split="val", config=config, progress=False)
+    assert {p.name: p.read_bytes() for p in tmp_path.glob("val*")} == before
+    assert not killed.exists()                                # the leftover was cleared
+    assert not list(tmp_path.glob(".simulate-*"))
+    listed = json.loads((tmp_path / "manifest_val.json").read_text())["files"]
+    assert [f.name for f in tfrecords(tmp_path)] == ["test.tfrecord-00000-of-00001", *listed]
+    monkeypatch.undo()
+
+    sim.simulate(tmp_path, 1, seed=4, split="val", config=config, progress=False)
+    assert sorted(p.name for p in tmp_path.glob("val*")) == ["val.tfrecord-00000-of-00001"]
+    assert json.loads((tmp_path / "manifest_val.json").read_text())["seed"] == 4
+    assert (tmp_path / "test.tfrecord-00000-of-00001").exists()  # the other split stays
+
+
+def test_directory_readers_skip_hidden_and_unfinished_files(tmp_path):
+    from mgtr_ref.lidar_net.pretrain import tfrecords
+
+    scene = read_scenarios("data_samples/handmade_intersection.tfrecord")[:1]
+    write_scenarios(tmp_path / "a.tfrecord", scene)
+    write_scenarios(tmp_path / ".a.tfrecord.tmp", scene)
+    write_scenarios(tmp_path / "b.tfrecord.part", scene)
+    assert [f.name for f in tfrecords(tmp_path)] == ["a.tfrecord"]

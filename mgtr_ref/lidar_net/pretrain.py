@@ -65,9 +65,22 @@ def read_sweeps(paths) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def tfrecords(directory) -> list[Path]:
-    """The TFRecord shards of a ``mgtr-ref simulate`` output directory (or one file)."""
+    """The TFRecord shards of a ``mgtr-ref simulate`` output directory (or one file): the
+    files its manifests list; without a manifest, every ``*.tfrecord*`` file except hidden
+    ones and unfinished ``*.part`` writes."""
     path = Path(directory)
-    files = [path] if path.is_file() else sorted(path.glob("*.tfrecord*"))
+    if path.is_file():
+        return [path]
+    manifests = sorted(path.glob("manifest_*.json"))
+    listed = [path / name for m in manifests for name in json.loads(m.read_text()).get("files", [])]
+    if listed:
+        missing = [str(f) for f in listed if not f.exists()]
+        if missing:
+            raise FileNotFoundError(f"{path}: its manifest lists {missing[0]}, which is "
+                                    "missing (an interrupted copy?)")
+        return listed
+    files = sorted(f for f in path.glob("*.tfrecord*")
+                   if not f.name.startswith(".") and not f.name.endswith(".part"))
     if not files:
         raise FileNotFoundError(f"{path}: no TFRecord files")
     return files

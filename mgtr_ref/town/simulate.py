@@ -16,6 +16,8 @@ Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviat
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import tempfile
 import time
 from collections import Counter, deque
@@ -35,7 +37,7 @@ from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
 
-GENERATOR_VERSION = "town-4"
+GENERATOR_VERSION = "town-5"
 
 
 @dataclass(frozen=True)
@@ -122,14 +124,46 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     """Write ``scenes`` scenarios of fresh towns to ``out_dir``; returns the manifest.
 
     Shards are written as soon as they are full, so memory holds one shard and the towns in
-    flight, never the whole split. The manifest is written last: a directory without
-    ``manifest_<split>.json`` holds an unfinished run.
+    flight, never the whole split. The split is written into a hidden temporary folder
+    (``.simulate-<split>-*.part``) and swapped in when complete, replacing that split's old
+    shards and manifest (other splits are untouched): a killed or failed run leaves the old
+    split as it was, and a later run removes the leftover folder. The manifest lists the
+    shard files (``files``); readers of a simulated folder read exactly those.
+    Scenario ids are ``<split>-s<seed>-town<NNNN>_<KKK>``: unique across splits and seeds.
     """
-    from tqdm import tqdm
-
     config = config or SimulationConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(f".simulate-{split}-*.part"):  # a killed earlier run of this split
+        shutil.rmtree(stale, ignore_errors=True)
+    work = Path(tempfile.mkdtemp(dir=out, prefix=f".simulate-{split}-", suffix=".part"))
+    try:
+        manifest = _simulate_into(work, scenes, seed, split, workers, config, progress)
+        _swap_in(work, out, split, manifest)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return manifest
+
+
+def _swap_in(work: Path, out: Path, split: str, manifest: dict) -> None:
+    """Replace the split's old shards and manifest in ``out`` by the finished ones in
+    ``work``: the old manifest goes first and the new one comes last, so a directory with a
+    manifest always holds exactly the files it lists."""
+    old = out / f"manifest_{split}.json"
+    if old.exists():
+        old.unlink()
+    for shard in out.glob(f"{split}.tfrecord-*"):
+        shard.unlink()
+    for name in manifest["files"]:
+        os.replace(work / name, out / name)
+    os.replace(work / old.name, old)
+
+
+def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
+                   config: SimulationConfig, progress: bool) -> dict:
+    """``simulate`` into the (empty, temporary) directory ``out``."""
+    from tqdm import tqdm
+
     start, towns, skipped = time.perf_counter(), [], []
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
     shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
@@ -152,6 +186,8 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
                 tqdm.write(f"{spec['name']}: skipped: {error}")
                 continue
             take = town[: scenes - shards.written]
+            for scene in take:  # unique across splits and seeds (the cache keys on content)
+                scene.scenario_id = f"{split}-s{seed}-{scene.scenario_id}"
             shards.add(take)
             towns.append({**spec, "scenes": len(take)})
             bar.update(len(take))
@@ -164,7 +200,7 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
                            f"{skipped[0]['error'] if skipped else 'none'}); no manifest "
                            f"written in {out}")
     manifest = {"split": split, "scenes": shards.written, "seed": seed,
-                "generator_version": GENERATOR_VERSION, "towns": towns,
+                "generator_version": GENERATOR_VERSION, "files": shards.names, "towns": towns,
                 "skipped_towns": skipped,
                 "seconds": round(time.perf_counter() - start, 1),
                 "config": asdict(config), **shards.counts}
@@ -182,6 +218,7 @@ class _ShardWriter:
         self.buffer: list[Scenario] = []
         self.written, self.index = 0, 0
         self.tallies = {key: Counter() for key in _COUNT_KEYS}
+        self.names: list[str] = []
 
     def add(self, scenes: list[Scenario]) -> None:
         from mgtr_ref.io import write_scenarios
@@ -193,6 +230,7 @@ class _ShardWriter:
         while len(self.buffer) >= self.size or (self.buffer and self.written >= self.total):
             name = f"{self.split}.tfrecord-{self.index:05d}-of-{self.shards:05d}"
             write_scenarios(self.out / name, self.buffer[:self.size])
+            self.names.append(name)
             self.buffer, self.index = self.buffer[self.size:], self.index + 1
 
     @property
