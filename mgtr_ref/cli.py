@@ -40,7 +40,7 @@ import sys
 import warnings
 from collections import Counter
 
-from mgtr_ref.cli_checks import refuse_overwriting_inputs
+from mgtr_ref.cli_checks import check_output_file, refuse_overwriting_inputs
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
 from mgtr_ref.lidar_net.cli import add_command as add_pretrain_command
@@ -116,6 +116,7 @@ def _info(args) -> None:
 def _show(args) -> None:
     from mgtr_ref.viz import save_scenario_png
 
+    check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, {"FILE": args.file})
     scenario = read_scenario(args.file, args.scenario)
     if args.step is not None and not 0 <= args.step < scenario.num_steps:
@@ -152,6 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command: 0 on success; 2 with one line on stderr for a user's mistake (a bad
     file, flag or value); 130 when interrupted (Ctrl-C). A bug keeps its traceback."""
     args = build_parser().parse_args(argv)
+    standard = warnings.formatwarning
+    warnings.formatwarning = (  # one line per warning, named by the command
+        lambda message, *_args, **_kw: f"mgtr-ref {args.command}: warning: {message}\n")
+    try:
+        return _run(args)
+    finally:
+        warnings.formatwarning = standard
+
+
+def _run(args) -> int:
     try:
         args.run(args)
     except (RecordError, FileNotFoundError, KeyError, ValueError) as error:

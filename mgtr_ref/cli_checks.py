@@ -5,6 +5,8 @@
 * ``refuse_overwriting_inputs``: an output that is the same file as an input (``--out`` equal to
   ``--data``, a checkpoint, the predictions, a training file), or a directory that holds one,
   is refused before anything is written: the input would be destroyed.
+* ``check_output_file``: the folder of an output file exists and is writable, checked before
+  the work, so that nothing computed is lost at the end.
 * ``check_device``: ``cpu``, ``cuda`` or ``cuda:N`` that exists; anything else is an error.
 * ``finite_json``: JSON text without ``NaN`` / ``Infinity`` (not JSON): non-finite numbers
   become ``null``.
@@ -83,6 +85,19 @@ def refuse_overwriting_inputs(outputs: dict[str, str | os.PathLike | None],
                 if out_flag in dirs and _inside(path, out):
                     raise ValueError(f"{out_flag} {out} holds {in_flag} {path}: writing into "
                                      f"it could destroy the input; choose another directory")
+
+
+def check_output_file(flag: str, path) -> None:
+    """Before any work: ``path`` can be written (its folder exists and is writable, and it
+    is not a folder itself)."""
+    path = Path(path)
+    folder = path.parent
+    if path.is_dir():
+        raise ValueError(f"{flag} {path} is a directory; name a file")
+    if not folder.is_dir():
+        raise ValueError(f"{flag} {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"{flag} {path}: the folder {folder} is not writable")
 
 
 def check_device(device: str) -> str:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 
-from mgtr_ref.cli_checks import finite_json, refuse_overwriting_inputs
+from mgtr_ref.cli_checks import check_output_file, finite_json, refuse_overwriting_inputs
 from mgtr_ref.metrics import METRICS, compute_motion_metrics, load_inputs
 
 
@@ -63,6 +63,7 @@ def _submit(args) -> None:
                           authors=tuple(args.authors), affiliation=args.affiliation,
                           description=args.description, method_link=args.method_link,
                           uses_lidar_data=not args.no_lidar)
+    check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, {"--predictions": args.predictions})
     predictions = Predictions.load(args.predictions)
     write_submission(args.out, predictions, info)

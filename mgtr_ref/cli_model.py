@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtr_ref.cli_checks import check_device, positive_int, refuse_overwriting_inputs
+from mgtr_ref.cli_checks import (check_device, check_output_file, positive_int,
+                                 refuse_overwriting_inputs)
 
 PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
 
@@ -37,10 +38,11 @@ def _goals(args) -> None:
     from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type, save_goals
     from mgtr_ref.training import read_all
 
+    check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, {"--data": args.data})
     goals = compute_goals(endpoints_by_type(read_all(args.data)), args.k, args.seed)
-    save_goals(args.out, goals)
-    print(f"wrote {args.out}: {goals.shape[1]} goals for vehicle, pedestrian, cyclist")
+    written = save_goals(args.out, goals)
+    print(f"wrote {written}: {goals.shape[1]} goals for vehicle, pedestrian, cyclist")
 
 
 def parameter_counts(model) -> dict[str, int]:
@@ -102,6 +104,7 @@ def _predict(args) -> None:
 
     check_device(args.device)
     inputs = {"--data": args.data, "--checkpoint": args.checkpoint}
+    check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, inputs)
     configure_threads()
     model = load_checkpoint(args.checkpoint, args.device)

@@ -10,6 +10,7 @@ import tempfile
 import zipfile
 import zlib
 from contextlib import contextmanager
+from glob import escape as glob_escape
 from pathlib import Path
 from typing import Iterator
 
@@ -32,8 +33,12 @@ def seed_everything(seed: int = 0) -> np.random.Generator:
 @contextmanager
 def atomic_file(path) -> Iterator:
     """Open a temporary file next to ``path`` for binary writing; on success it replaces
-    ``path`` in one step, on any error it is removed and an existing ``path`` stays intact."""
+    ``path`` in one step, on any error it is removed and an existing ``path`` stays intact.
+    The temporary file is hidden (``.<name>.*.part``), which directory readers skip; one left
+    by a killed earlier write of the same ``path`` is removed first."""
     path = Path(path)
+    for stale in path.parent.glob(f".{glob_escape(path.name)}.*.part"):  # a killed earlier write
+        stale.unlink(missing_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     try:
         with os.fdopen(fd, "wb") as fh:

@@ -243,3 +243,114 @@ def test_a_closed_pipe_stops_quietly(tmp_path):
                           shell=True, capture_output=True, text=True, timeout=120)
     assert proc.stdout.startswith("scenario handmade_0000")
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_an_inconsistent_tf_example_is_a_named_corrupt_record(tmp_path, capsys):
+    """A tf.Example whose columns do not fit together is a corrupt record (named, skippable),
+    not a reshape traceback."""
+    from mgtr_ref.io.tfrecord import TFRecordWriter
+    from mgtr_ref.io.womd_schema import ExampleProto
+
+    example = ExampleProto()
+    feature = example.features.feature
+    feature["state/id"].float_list.value.extend([1.0, 2.0, 3.0])
+    feature["state/current/x"].float_list.value.extend([0.0, 0.0, 0.0])
+    for part, n in (("past", 7), ("current", 3), ("future", 240)):  # past: 7 for 3 agents
+        feature[f"state/{part}/valid"].int64_list.value.extend([1] * n)
+    path = tmp_path / "odd.tfrecord"
+    with TFRecordWriter(path) as writer:
+        writer.write(example.SerializeToString())
+    code, err = _run(["info", str(path)], capsys)
+    assert code == 2 and "record 0" in err and "inconsistent fields" in err, err
+    code, err = _run(["info", str(path), "--skip-corrupt"], capsys)
+    assert code == 0 and "skipped 1 corrupt record" in err
+
+
+def test_outputs_are_checked_before_the_work(run, capsys, tmp_path):
+    root, data, checkpoint, predictions = run
+    cases = [
+        (["predict", "--checkpoint", str(checkpoint), "--data", str(data), "--out",
+          str(tmp_path / "missing" / "p.npz")], "the folder"),
+        (["show", str(data), "--out", str(tmp_path)], "is a directory"),
+        (["submit", "--predictions", str(predictions), "--account", "a", "--method", "m",
+          "--out", str(tmp_path / "no" / "s.bin")], "does not exist"),
+    ]
+    for argv, message in cases:
+        code, err = _run(argv, capsys)
+        assert code == 2 and message in err, (argv, err)
+
+
+def test_goals_are_written_to_exactly_the_path_given(run, capsys, tmp_path):
+    root, data, _, _ = run
+    assert main(["goals", "--data", str(data), "--k", "4", "--out", str(tmp_path / "g")]) == 0
+    out = capsys.readouterr()
+    assert (tmp_path / "g").exists() and not (tmp_path / "g.npz").exists()
+    assert f"wrote {tmp_path / 'g'}:" in out.out
+
+
+def test_a_killed_write_leaves_no_file_that_is_read(tmp_path):
+    """A write killed midway leaves only a hidden .part file, which the next write of the
+    same file removes and no directory reader reads."""
+    from mgtr_ref.io import read_scenarios, write_scenarios
+    from mgtr_ref.lidar_net.pretrain import tfrecords
+
+    scenes = read_scenarios(SAMPLES)
+    stale = tmp_path / ".scenes.tfrecord.abc123.part"
+    stale.write_bytes(open(SAMPLES, "rb").read()[:1000])              # as SIGKILL leaves it
+    with pytest.raises(FileNotFoundError):
+        tfrecords(tmp_path)                                             # nothing to read yet
+    write_scenarios(tmp_path / "scenes.tfrecord", scenes)
+    assert not stale.exists()
+    assert [f.name for f in tfrecords(tmp_path)] == ["scenes.tfrecord"]
+
+
+def _kill_when(proc, ready, timeout: float = 120.0) -> None:
+    """SIGKILL ``proc`` as soon as ``ready()`` holds (fails if it never does)."""
+    import signal
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert proc.poll() is None, "the command ended before it could be killed"
+        assert time.monotonic() < deadline, "the command never reached the point to kill"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+
+
+def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
+    import subprocess
+    import sys
+
+    from mgtr_ref.lidar_net.pretrain import tfrecords
+
+    out = tmp_path / "town"
+    cmd = [sys.executable, "-m", "mgtr_ref.cli", "simulate", "--scenes", "6", "--seed", "5",
+           "--split", "val", "--scenes-per-town", "2", "--workers", "1", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _kill_when(proc, lambda: any(out.glob(".simulate-val-*.part/val.tfrecord-*")))
+    assert not (out / "manifest_val.json").exists()
+    with pytest.raises(FileNotFoundError):
+        tfrecords(out)                                   # the half-written split is invisible
+    assert main(["simulate", "--scenes", "1", "--seed", "5", "--split", "val",
+                 "--scenes-per-town", "1", "--workers", "1", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["manifest_val.json",
+                                                     "val.tfrecord-00000-of-00001"]
+
+
+def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):
+    import subprocess
+    import sys
+
+    from mgtr_ref.training import load_checkpoint
+
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "mgtr_ref.cli", "train", "--preset", "tiny", "--data",
+           SAMPLES, "--out", str(run_dir), "--precision", "fp32"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _kill_when(proc, lambda: (run_dir / "checkpoint.pt").exists())
+    model = load_checkpoint(run_dir / "checkpoint.pt")                 # complete and loadable
+    assert model.history and model.history[-1]["epoch"] >= 1
+    visible = [p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith(".")]
+    for path in visible:                                               # no torn visible file
+        assert path.suffix in (".pt", ".npz"), path

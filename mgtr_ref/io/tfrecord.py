@@ -15,6 +15,7 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
+import glob
 import os
 import struct
 import tempfile
@@ -140,6 +141,8 @@ class TFRecordWriter:
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.part"):
+            stale.unlink(missing_ok=True)  # left by a killed earlier write of this file
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part",
                                    dir=self.path.parent)
         self._tmp = Path(tmp)

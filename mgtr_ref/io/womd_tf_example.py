@@ -42,7 +42,22 @@ def is_tf_example(data: bytes) -> bool:
 
 
 def decode_tf_example(data: bytes) -> Scenario:
-    """Parse one WOMD ``tf.Example`` record into a checked ``Scenario``."""
+    """Parse one WOMD ``tf.Example`` record into a checked ``Scenario``.
+
+    A record whose fields disagree (lengths that do not fit 128 agents x steps, a feature of
+    the wrong kind, a scenario id that is not text) is a ``FieldError``, like a missing
+    field, so that ``--skip-corrupt`` skips it and the error names the record."""
+    try:
+        return _decode_tf_example(data)
+    except FieldError:
+        raise
+    except (ValueError, IndexError, TypeError, KeyError, AttributeError,
+            UnicodeDecodeError) as error:
+        raise FieldError("<tf.Example>", f"inconsistent fields ({type(error).__name__}: "
+                         f"{str(error)[:160]})") from None
+
+
+def _decode_tf_example(data: bytes) -> Scenario:
     try:
         features = ExampleProto.FromString(data).features.feature
     except DecodeError as error:

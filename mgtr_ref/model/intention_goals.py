@@ -25,7 +25,7 @@ import numpy as np
 
 from mgtr_ref.inputs.agent_polylines import target_frame
 from mgtr_ref.scenario import ObjectType, Scenario
-from mgtr_ref.utils import read_npz
+from mgtr_ref.utils import atomic_file, read_npz
 
 GOAL_TYPES = (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)
 
@@ -84,9 +84,11 @@ def compute_goals(endpoints: dict[int, np.ndarray], k: int, seed: int = 0) -> np
 
 
 def save_goals(path, goals: np.ndarray) -> Path:
-    """Write goals (3, K, 2) as ``.npz`` with the type names."""
+    """Write goals (3, K, 2) as ``.npz`` with the type names, atomically, to exactly ``path``
+    (no ``.npz`` is appended); returns it."""
     path = Path(path)
-    np.savez(path, goals=goals, types=np.array([t.name for t in GOAL_TYPES]))
+    with atomic_file(path) as fh:
+        np.savez(fh, goals=goals, types=np.array([t.name for t in GOAL_TYPES]))
     return path
 
 
