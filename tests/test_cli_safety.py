@@ -354,3 +354,35 @@ def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):
     visible = [p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith(".")]
     for path in visible:                                               # no torn visible file
         assert path.suffix in (".pt", ".npz"), path
+
+
+def test_simulate_never_replaces_shards_it_did_not_write(tmp_path, capsys):
+    """A folder of someone's own ``val.tfrecord-*`` shards (no simulate manifest) is refused."""
+    own = tmp_path / "val.tfrecord-00000-of-00001"
+    shutil.copy(SAMPLES, own)
+    before = _md5(own)
+    code, err = _run(["simulate", "--scenes", "1", "--split", "val", "--out", str(tmp_path)],
+                     capsys)
+    assert code == 2 and "no simulate manifest lists" in err, err
+    assert _md5(own) == before and sorted(p.name for p in tmp_path.iterdir()) == [own.name]
+
+
+def test_ctrl_c_stops_with_one_line(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "mgtr_ref.cli", "train", "--preset", "tiny", "--data",
+           SAMPLES, "--out", str(run_dir), "--precision", "fp32"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    import time
+
+    deadline = time.monotonic() + 120
+    while not (run_dir / "checkpoint.pt").exists():
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 130 and "mgtr-ref train: interrupted" in err
+    assert "Traceback" not in err, err

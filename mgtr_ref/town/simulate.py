@@ -134,6 +134,7 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     config = config or SimulationConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _refuse_foreign_shards(out, split)
     for stale in out.glob(f".simulate-{split}-*.part"):  # a killed earlier run of this split
         shutil.rmtree(stale, ignore_errors=True)
     work = Path(tempfile.mkdtemp(dir=out, prefix=f".simulate-{split}-", suffix=".part"))
@@ -143,6 +144,19 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return manifest
+
+
+def _refuse_foreign_shards(out: Path, split: str) -> None:
+    """A rerun replaces only shards that a simulate manifest of this split lists: files named
+    like them that no manifest accounts for may be someone's data (WOMD's own shards are
+    ``<split>.tfrecord-*`` too), so they are never deleted."""
+    manifest = out / f"manifest_{split}.json"
+    ours = set(json.loads(manifest.read_text()).get("files", [])) if manifest.exists() else set()
+    foreign = sorted(p.name for p in out.glob(f"{split}.tfrecord-*") if p.name not in ours)
+    if foreign:
+        raise ValueError(f"--out {out} holds {len(foreign)} {split} shard(s) that no simulate "
+                         f"manifest lists (e.g. {foreign[0]}): they may be your data, and a "
+                         f"rerun would replace them; choose another folder or remove them")
 
 
 def _swap_in(work: Path, out: Path, split: str, manifest: dict) -> None:
