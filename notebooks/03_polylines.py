@@ -116,11 +116,14 @@ print("all features zero where invalid:", bool((agents.features[~agents.mask] ==
 # ## The PointNet-like polyline encoder
 # A shared MLP on every valid point, a max-pool φ over the points, the pooled vector appended
 # to every point, a second MLP and max-pool, then an output MLP. Padded points never take part.
+# `PolylineEncoder.reference` is these steps as written; `forward`, which the model calls,
+# computes the same function with less work (only non-empty polylines, and the pooled half of
+# the second MLP's first layer once per polyline), checked equal in the tests.
 
 # %%
 from mgtr_ref.model.polyline_encoder import PolylineEncoder
 
-print(inspect.getsource(PolylineEncoder.forward))
+print(inspect.getsource(PolylineEncoder.reference))
 encoder = PolylineEncoder(in_dim=30, hidden=64, out_dim=32)
 points = torch.from_numpy(agents.features)                      # (A, T_h, C_a)
 mask = torch.from_numpy(agents.mask)
