@@ -3,6 +3,8 @@ message naming the flag, and no output may replace one of the command's inputs."
 import hashlib
 import json
 import shutil
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -282,7 +284,8 @@ def test_outputs_are_checked_before_the_work(run, capsys, tmp_path):
 
 def test_goals_are_written_to_exactly_the_path_given(run, capsys, tmp_path):
     root, data, _, _ = run
-    assert main(["goals", "--data", str(data), "--k", "4", "--out", str(tmp_path / "g")]) == 0
+    with pytest.warns(UserWarning, match="filling"):      # 3 pedestrians, 3 cyclists: K = 4
+        assert main(["goals", "--data", str(data), "--k", "4", "--out", str(tmp_path / "g")]) == 0
     out = capsys.readouterr()
     assert (tmp_path / "g").exists() and not (tmp_path / "g.npz").exists()
     assert f"wrote {tmp_path / 'g'}:" in out.out
@@ -318,6 +321,14 @@ def _kill_when(proc, ready, timeout: float = 120.0) -> None:
     proc.wait(timeout=30)
 
 
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
     import subprocess
     import sys
@@ -328,7 +339,19 @@ def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
     cmd = [sys.executable, "-m", "mgtr_ref.cli", "simulate", "--scenes", "6", "--seed", "5",
            "--split", "val", "--scenes-per-town", "2", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _kill_when(proc, lambda: any(out.glob(".simulate-val-*.part/val.tfrecord-*")))
+    workers: set[int] = set()
+
+    def ready() -> bool:  # note the worker processes while waiting (Linux /proc)
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+        if children.exists():
+            workers.update(int(p) for p in children.read_text().split())
+        return any(out.glob(".simulate-val-*.part/val.tfrecord-*"))
+
+    _kill_when(proc, ready)
+    deadline = time.monotonic() + 60                       # the workers stop by themselves
+    while any(_alive(p) for p in workers):
+        assert time.monotonic() < deadline, f"worker processes {workers} outlived simulate"
+        time.sleep(0.2)
     assert not (out / "manifest_val.json").exists()
     with pytest.raises(FileNotFoundError):
         tfrecords(out)                                   # the half-written split is invisible
