@@ -36,14 +36,14 @@ def _metrics(args) -> None:
 
 
 def _evaluate(args) -> None:
-    from mgtr_ref.io import iter_scenarios
+    from mgtr_ref.io import iter_scenarios, scenario_files
     from mgtr_ref.metrics.evaluate import evaluate_predictions
     from mgtr_ref.predictions import Predictions
 
     predictions = Predictions.load(args.predictions)
     wanted = set(predictions.scenario_id.tolist())
     scenarios, unscored = [], []
-    for path in args.data:
+    for path in scenario_files(args.data):
         for scenario in iter_scenarios(path):
             (scenarios if scenario.scenario_id in wanted else unscored).append(scenario)
     if unscored:
@@ -79,7 +79,8 @@ def add_commands(sub) -> None:
     metrics.set_defaults(run=_metrics)
     evaluate = sub.add_parser("evaluate", help="score a predictions .npz on WOMD scenarios")
     evaluate.add_argument("--predictions", required=True, help="predictions .npz")
-    evaluate.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+    evaluate.add_argument("--data", required=True, nargs="+",
+                          help="TFRecord files, directories or glob patterns")
     evaluate.add_argument("--json", action="store_true", help="print JSON instead of a table")
     evaluate.set_defaults(run=_evaluate)
     submit = sub.add_parser("submit", help="write a motion-challenge submission file")

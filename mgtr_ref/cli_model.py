@@ -17,6 +17,7 @@ Deviations from the paper: none (not part of the paper).
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,17 @@ import numpy as np
 from mgtr_ref.cli_checks import (check_device, check_output_file, positive_int,
                                  refuse_overwriting_inputs)
 
+DATA_HELP = "TFRecord files, directories (their shards) or glob patterns"
 PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
+
+
+def _data_files(data: list[str]) -> list:
+    """--data as files (files, directories, glob patterns), said on stderr before the work."""
+    from mgtr_ref.io import scenario_files
+
+    files = scenario_files(data)
+    print(f"--data: {len(files)} TFRecord file(s)", file=sys.stderr)
+    return files
 
 
 def _config(args):
@@ -39,6 +50,7 @@ def _goals(args) -> None:
     from mgtr_ref.training import read_all
 
     check_output_file("--out", args.out)
+    args.data = _data_files(args.data)
     refuse_overwriting_inputs({"--out": args.out}, {"--data": args.data})
     goals = compute_goals(endpoints_by_type(read_all(args.data)), args.k, args.seed)
     written = save_goals(args.out, goals)
@@ -82,6 +94,7 @@ def _train(args) -> None:
     from mgtr_ref.runtime import configure_threads
 
     check_device(args.device)
+    args.data = _data_files(args.data)
     refuse_overwriting_inputs({"--out": Path(args.out) / "checkpoint.pt"},
                               {"--data": args.data, "--goals": args.goals})
     configure_threads()
@@ -103,6 +116,7 @@ def _predict(args) -> None:
     from mgtr_ref.runtime import configure_threads
 
     check_device(args.device)
+    args.data = _data_files(args.data)
     inputs = {"--data": args.data, "--checkpoint": args.checkpoint}
     check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, inputs)
@@ -134,7 +148,7 @@ def add_commands(sub) -> None:
     from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS
 
     goals = sub.add_parser("goals", help="K-means intention goals from a training split")
-    goals.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+    goals.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
     goals.add_argument("--k", type=positive_int, default=64,
                        help="goals per agent type (paper: 64)")
     goals.add_argument("--seed", type=int, default=0)
@@ -149,7 +163,7 @@ def add_commands(sub) -> None:
         if name == "describe":
             p.add_argument("--json", action="store_true")
         else:
-            p.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+            p.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
             p.add_argument("--out", required=True, help="run directory")
             p.add_argument("--epochs", type=positive_int, help="override the preset's epochs")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
@@ -158,7 +172,7 @@ def add_commands(sub) -> None:
                            help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
     pred.add_argument("--checkpoint", required=True)
-    pred.add_argument("--data", required=True, nargs="+", help="WOMD TFRecord file(s)")
+    pred.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
     pred.add_argument("--out", required=True, help="predictions .npz to write")
     pred.add_argument("--png", help="directory for one picture per scenario")
     pred.add_argument("--device", default="cpu")

@@ -96,6 +96,8 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     samples = [s for scenario in scenarios for s in cache.samples(scenario)]
     if not samples:
         raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
+    if progress:
+        tqdm.write(f"data: {len(scenarios)} scene(s), {len(samples)} agent(s) to predict")
     model = MGTR(config, _goals(config, scenarios) if goals is None else goals).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.train.learning_rate,
                             weight_decay=config.train.weight_decay)

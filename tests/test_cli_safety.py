@@ -409,3 +409,30 @@ def test_ctrl_c_stops_with_one_line(tmp_path):
     err = proc.communicate(timeout=60)[1]
     assert proc.returncode == 130 and "mgtr-ref train: interrupted" in err
     assert "Traceback" not in err, err
+
+
+def test_data_may_be_files_directories_or_glob_patterns(run, capsys, tmp_path):
+    """--data takes a folder of shards (not its hidden or .part files) or a pattern; an
+    input that names nothing is one line naming the flag."""
+    root, data, checkpoint, _ = run
+    shards = tmp_path / "shards"
+    shards.mkdir()
+    from mgtr_ref.io import read_scenarios, write_scenarios
+
+    scenes = read_scenarios(data)
+    write_scenarios(shards / "a.tfrecord-00000-of-00002", scenes[:2])
+    write_scenarios(shards / "a.tfrecord-00001-of-00002", scenes[2:])
+    for name in (".hidden.tfrecord", "c.tfrecord.part"):                  # never read
+        shutil.copy(data, shards / name)
+    for spec in (str(shards), str(shards / "a.tfrecord-*")):
+        code, err = _run(["predict", "--checkpoint", str(checkpoint), "--data", spec, "--out",
+                          str(tmp_path / "p.npz"), "--precision", "fp32"], capsys)
+        assert code == 0 and "--data: 2 TFRecord file(s)" in err, err
+        assert main(["evaluate", "--predictions", str(tmp_path / "p.npz"), "--data", spec,
+                     "--json"]) == 0
+        capsys.readouterr()
+    for spec, message in ((str(tmp_path / "nothing"), "no such file or directory"),
+                          (str(shards / "b*.tfrecord"), "no TFRecord files there")):
+        code, err = _run(["evaluate", "--predictions", str(tmp_path / "p.npz"), "--data", spec],
+                         capsys)
+        assert code == 2 and f"--data {spec}: {message}" in err, err

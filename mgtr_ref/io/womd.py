@@ -5,7 +5,10 @@ record, unless given. Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
+import glob
+import json
 import os
+from pathlib import Path
 from typing import Iterable, Iterator, Literal
 
 import numpy as np
@@ -49,6 +52,43 @@ def check_finite(scenario: Scenario) -> None:
             if bad is not None:
                 raise FieldError(f"lidar.{name}{list(bad)}",
                                  f"non-finite value (scenario {scenario.scenario_id})")
+
+
+def _visible_shards(paths) -> list[Path]:
+    """TFRecord-looking files, without hidden ones and unfinished ``*.part`` writes."""
+    return sorted(p for p in paths if p.is_file() and not p.name.startswith(".")
+                  and not p.name.endswith(".part"))
+
+
+def scenario_files(args: Iterable[str | os.PathLike], flag: str = "--data") -> list[Path]:
+    """The TFRecord files that command-line inputs name, in order, each once.
+
+    Each input is a file; a directory (a ``mgtr-ref simulate`` folder gives the files its
+    manifests list; any other gives its ``*.tfrecord*`` files); or a glob pattern
+    (``"shards/training.tfrecord-*"``). Hidden files and ``*.part`` files are never taken.
+    An input that names nothing is a ``FileNotFoundError`` naming ``flag`` and the input."""
+    out: list[Path] = []
+    for arg in args:
+        path = Path(arg)
+        if path.is_file():
+            found = [path]
+        elif path.is_dir():
+            manifests = sorted(path.glob("manifest_*.json"))
+            listed = [path / name for m in manifests
+                      for name in json.loads(m.read_text()).get("files", [])]
+            missing = [str(f) for f in listed if not f.exists()]
+            if missing:
+                raise FileNotFoundError(f"{flag} {path}: its manifest lists {missing[0]}, which "
+                                        "is missing (an interrupted copy?)")
+            found = listed or _visible_shards(path.glob("*.tfrecord*"))
+        elif glob.has_magic(str(arg)):
+            found = _visible_shards(Path(p) for p in glob.glob(str(arg)))
+        else:
+            raise FileNotFoundError(f"{flag} {arg}: no such file or directory")
+        if not found:
+            raise FileNotFoundError(f"{flag} {arg}: no TFRecord files there")
+        out += [f for f in found if f not in out]
+    return out
 
 
 def iter_scenarios(path: str | os.PathLike, layout: Layout = "auto",

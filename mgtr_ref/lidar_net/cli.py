@@ -37,13 +37,14 @@ def add_command(sub) -> None:
 def _run(args) -> None:
     from dataclasses import replace
 
-    from mgtr_ref.lidar_net.pretrain import PretrainConfig, pretrain, tfrecords
+    from mgtr_ref.io import scenario_files
+    from mgtr_ref.lidar_net.pretrain import PretrainConfig, pretrain
 
     given = {k: getattr(args, k) for k in ("epochs", "batch", "lr", "seed")
              if getattr(args, k) is not None}
     config = replace(PretrainConfig(), **given)
-    train = [f for d in args.train for f in tfrecords(d)]
-    val = [f for d in args.val for f in tfrecords(d)]
+    train, val = scenario_files(args.train, "--train"), scenario_files(args.val, "--val")
+    print(f"--train: {len(train)} file(s), --val: {len(val)} file(s)", file=sys.stderr)
     shared = sorted({f.resolve() for f in train} & {f.resolve() for f in val})
     if shared:
         raise ValueError(f"--train and --val share {len(shared)} file(s), e.g. {shared[0]}: "

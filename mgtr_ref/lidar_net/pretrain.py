@@ -65,25 +65,12 @@ def read_sweeps(paths) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def tfrecords(directory) -> list[Path]:
-    """The TFRecord shards of a ``mgtr-ref simulate`` output directory (or one file): the
-    files its manifests list; without a manifest, every ``*.tfrecord*`` file except hidden
-    ones and unfinished ``*.part`` writes."""
-    path = Path(directory)
-    if path.is_file():
-        return [path]
-    manifests = sorted(path.glob("manifest_*.json"))
-    listed = [path / name for m in manifests for name in json.loads(m.read_text()).get("files", [])]
-    if listed:
-        missing = [str(f) for f in listed if not f.exists()]
-        if missing:
-            raise FileNotFoundError(f"{path}: its manifest lists {missing[0]}, which is "
-                                    "missing (an interrupted copy?)")
-        return listed
-    files = sorted(f for f in path.glob("*.tfrecord*")
-                   if not f.name.startswith(".") and not f.name.endswith(".part"))
-    if not files:
-        raise FileNotFoundError(f"{path}: no TFRecord files")
-    return files
+    """The TFRecord files of a ``mgtr-ref simulate`` output directory, a file or a glob
+    pattern (``mgtr_ref.io.scenario_files``: the files a manifest lists, never hidden or
+    ``*.part`` files)."""
+    from mgtr_ref.io import scenario_files
+
+    return scenario_files([directory], flag="input")
 
 
 def augment(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
