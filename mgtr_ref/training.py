@@ -90,7 +90,6 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
         tqdm.write(f"precision: {chosen.name} ({chosen.reason})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rng = seed_everything(config.train.seed)
     scenarios = read_all(data_files)
     cache = SampleCache(out / "cache", config.inputs)
     samples = [s for scenario in scenarios for s in cache.samples(scenario)]
@@ -98,6 +97,9 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
         raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
     if progress:
         tqdm.write(f"data: {len(scenarios)} scene(s), {len(samples)} agent(s) to predict")
+    # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so draws
+    # from torch's generator) and a warm one give the same weights and sample order.
+    rng = seed_everything(config.train.seed)
     model = MGTR(config, _goals(config, scenarios) if goals is None else goals).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.train.learning_rate,
                             weight_decay=config.train.weight_decay)

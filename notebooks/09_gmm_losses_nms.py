@@ -166,7 +166,7 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # At 8 s every agent ends within a metre of the truth, the 40 m left turns and the cyclists
 # included: the model can fit what it sees (`tests/test_overfit.py` asserts this). The table
 # shows what is not fitted yet: on the way, at 3 and 5 s, the turning vehicles' best mode is
-# still off by metres (the vehicle rows at 5 s: minFDE above 1 m, a third of them missed):
+# still off by metres (the vehicle rows at 5 s: a minFDE of metres, and misses):
 # the endpoint, which anchors the whole path, is learned first, the bend of the turn later.
 # None of this says anything about new scenes.
 #

@@ -41,3 +41,25 @@ def test_tiny_preset_fits_its_training_scenes(fitted):
     assert (fde <= 1.0).mean() >= 0.9, np.round(fde, 2)
     assert (fde[length > 30.0] <= 1.0).all(), np.round(fde, 2)
     assert (length > 30.0).sum() == 6                                     # 3 turns, 3 cyclists
+
+
+def test_the_same_seed_gives_the_same_weights_with_a_cold_or_warm_cache(tmp_path):
+    """Preprocessing (which loads the LiDAR extractor on a cold cache) draws nothing from the
+    generators the model is built and shuffled with: bit-identical weights either way."""
+    import subprocess
+    import sys
+
+    import torch
+
+    script = ("import sys; from mgtr_ref.model.mgtr import tiny; from mgtr_ref.training import "
+              "train; train(tiny(), [sys.argv[1]], sys.argv[2], epochs=2, progress=False)")
+    runs = {}
+    for name, out in (("cold", tmp_path / "a"), ("warm", tmp_path / "a"),
+                      ("other", tmp_path / "b")):
+        # each run in a fresh process: the extractor is loaded (or not) as in real use
+        subprocess.run([sys.executable, "-c", script, SAMPLES, str(out)], check=True)
+        runs[name] = torch.load(out / "checkpoint.pt", weights_only=True)["state_dict"]
+    for name in ("warm", "other"):
+        assert runs[name].keys() == runs["cold"].keys()
+        for key, value in runs["cold"].items():
+            assert torch.equal(runs[name][key], value), (name, key)
