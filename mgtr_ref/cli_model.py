@@ -122,6 +122,10 @@ def _predict(args) -> None:
     refuse_overwriting_inputs({"--out": args.out}, inputs)
     configure_threads()
     model = load_checkpoint(args.checkpoint, args.device)
+    info = model.checkpoint_info
+    if not info["finished"]:
+        print(f"mgtr-ref predict: warning: {args.checkpoint} is from an unfinished run "
+              f"(epoch {info['epoch']} of {info['epochs']})", file=sys.stderr)
     scenarios = read_all(args.data)
     for scenario in scenarios if args.png else []:  # every picture, before any work
         refuse_overwriting_inputs({"--png": Path(args.png) / f"{scenario.scenario_id}.png"},

@@ -45,10 +45,14 @@ def learning_rate(config: MGTRConfig, epoch: int) -> float:
     return t.learning_rate * t.decay_factor ** steps
 
 
-def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int) -> None:
-    """Weights, config, goals and history, written atomically (weights-only loadable)."""
+def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int,
+                    epochs: int | None = None) -> None:
+    """Weights, config, goals and history, written atomically (weights-only loadable), with
+    the epochs done and asked for: ``finished`` says whether the run reached them."""
+    epochs = epoch if epochs is None else epochs
     state = {"state_dict": model.state_dict(), "config": model.config.to_dict(),
-             "goals": model.decoder.goals.cpu(), "history": history, "epoch": epoch}
+             "goals": model.decoder.goals.cpu(), "history": history, "epoch": epoch,
+             "epochs": epochs, "finished": epoch >= epochs}
     with atomic_file(path) as fh:
         torch.save(state, fh)
 
@@ -66,6 +70,8 @@ def load_checkpoint(path, device: str = "cpu") -> MGTR:
         raise ValueError(f"{path}: not an MGTR checkpoint of this version of mgtr_ref "
                          f"({type(exc).__name__}: {str(exc)[:200]})") from exc
     model.history = state.get("history", [])
+    model.checkpoint_info = {"epoch": state.get("epoch"), "epochs": state.get("epochs"),
+                             "finished": state.get("finished", True)}
     return model.to(device).eval()
 
 
@@ -127,7 +133,8 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
                             samples_per_s=f"{count / (time.perf_counter() - start):.1f}")
         history.append({"epoch": epoch + 1, "loss": total / count,
                         "samples_per_s": count / (time.perf_counter() - start)})
-        save_checkpoint(out / "checkpoint.pt", model, history, epoch + 1)
+        save_checkpoint(out / "checkpoint.pt", model, history, epoch + 1,
+                        epochs or config.train.epochs)
     model.history = history
     return model.eval()
 

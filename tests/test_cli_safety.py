@@ -436,3 +436,21 @@ def test_data_may_be_files_directories_or_glob_patterns(run, capsys, tmp_path):
         code, err = _run(["evaluate", "--predictions", str(tmp_path / "p.npz"), "--data", spec],
                          capsys)
         assert code == 2 and f"--data {spec}: {message}" in err, err
+
+
+def test_predict_warns_on_a_checkpoint_of_an_unfinished_run(run, capsys, tmp_path):
+    """A run killed (or still going) at epoch 1 of 150 leaves a checkpoint that says so."""
+    import torch
+
+    root, data, checkpoint, _ = run
+    state = torch.load(checkpoint, weights_only=True)
+    assert state["finished"] and state["epoch"] == state["epochs"] == 1
+    state.update(epochs=150, finished=False)
+    partial = tmp_path / "partial.pt"
+    torch.save(state, partial)
+    code, err = _run(["predict", "--checkpoint", str(partial), "--data", str(data),
+                      "--out", str(tmp_path / "p.npz"), "--precision", "fp32"], capsys)
+    assert code == 0 and "is from an unfinished run (epoch 1 of 150)" in err, err
+    code, err = _run(["predict", "--checkpoint", str(checkpoint), "--data", str(data),
+                      "--out", str(tmp_path / "q.npz"), "--precision", "fp32"], capsys)
+    assert code == 0 and "unfinished" not in err
