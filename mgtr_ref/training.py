@@ -90,7 +90,20 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
           precision: str = "fp32") -> MGTR:
     """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model.
 
-    ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed."""
+    ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed.
+    Runs with ``torch.use_deterministic_algorithms``: the CPU kernels that accumulate
+    gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
+    and two runs with one seed drift apart by about 1e-4 within two epochs."""
+    previous = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True)
+    try:
+        return _train(config, data_files, out_dir, goals, device, epochs, progress, precision)
+    finally:
+        torch.use_deterministic_algorithms(previous)
+
+
+def _train(config: MGTRConfig, data_files, out_dir, goals, device: str, epochs: int | None,
+           progress: bool, precision: str) -> MGTR:
     chosen = resolve_precision(precision, device)
     if progress:
         tqdm.write(f"precision: {chosen.name} ({chosen.reason})")
