@@ -84,6 +84,8 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32)).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
+    # torch.autocast directly, not mgtr_ref.runtime.autocast: a --baseline revision may
+    # predate mgtr_ref.runtime.
     cast = (torch.autocast(device_type=device, dtype=torch.bfloat16) if precision == "bf16"
             else nullcontext())
 

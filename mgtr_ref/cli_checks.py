@@ -3,8 +3,8 @@
 * ``positive_int``, ``positive_float``: argparse types that refuse 0, negatives and
   non-numbers with a message naming the flag (argparse adds it).
 * ``refuse_overwriting_inputs``: an output that is the same file as an input (``--out`` equal to
-  ``--data``, a checkpoint, the predictions, a training file), or a directory that holds one,
-  is refused before anything is written: the input would be destroyed.
+  ``--data``, a checkpoint, the predictions, a training file, a picture ``predict --png`` would
+  write) is refused before anything is written: the input would be destroyed.
 * ``check_output_file``: the folder of an output file exists and is writable, checked before
   the work, so that nothing computed is lost at the end.
 * ``check_device``: ``cpu``, ``cuda`` or ``cuda:N`` that exists; anything else is an error.
@@ -55,21 +55,12 @@ def _same(a: Path, b: Path) -> bool:
         return False
 
 
-def _inside(path: Path, directory: Path) -> bool:
-    try:
-        return directory.is_dir() and path.resolve().is_relative_to(directory.resolve())
-    except OSError:
-        return False
-
-
 def refuse_overwriting_inputs(outputs: dict[str, str | os.PathLike | None],
-                              inputs: dict[str, Iterable[str | os.PathLike] | str | None],
-                              directories: Iterable[str] = ()) -> None:
+                              inputs: dict[str, Iterable[str | os.PathLike] | str | None]) -> None:
     """Raise ``ValueError`` when an output would replace an input (module docstring).
 
-    ``outputs``: flag -> path written (``None`` skipped); ``inputs``: flag -> path(s) read;
-    ``directories``: the output flags that name a directory written into."""
-    dirs = set(directories)
+    ``outputs``: flag -> file written (``None`` skipped); ``inputs``: flag -> path(s) read.
+    A command that writes files into a folder checks each file it will write."""
     for out_flag, out in outputs.items():
         if out is None:
             continue
@@ -82,9 +73,6 @@ def refuse_overwriting_inputs(outputs: dict[str, str | os.PathLike | None],
                 if _same(out, path):
                     raise ValueError(f"{out_flag} {out} is the same file as {in_flag} {path}: "
                                      f"writing it would destroy the input")
-                if out_flag in dirs and _inside(path, out):
-                    raise ValueError(f"{out_flag} {out} holds {in_flag} {path}: writing into "
-                                     f"it could destroy the input; choose another directory")
 
 
 def check_output_file(flag: str, path) -> None:

@@ -89,14 +89,15 @@ class DecoderOutput:
 
 
 def nearest_to_points(token_xy, token_mask, points, count: int) -> torch.Tensor:
-    """Membership mask of the ``count`` valid tokens nearest to any of ``points`` (θ, η).
+    """Membership mask of the ``count`` valid tokens nearest to any of ``points``: θ and η
+    of Eq. (6).
 
     token_xy (B, N, 2), token_mask (B, N), points (B, Q, W, 2) -> (B, Q, N) bool."""
     b, q, w, _ = points.shape
     d = torch.cdist(points.flatten(1, 2), token_xy).view(b, q, w, -1).amin(2)  # (B, Q, N)
     d = d.masked_fill(~token_mask[:, None], float("inf"))
-    dist, index = d.topk(min(count, token_xy.shape[1]), largest=False, sorted=False)
-    member = torch.zeros_like(d, dtype=torch.bool)
+    dist, index = d.topk(min(count, token_xy.shape[1]), largest=False, sorted=False)  # (B,Q,S)
+    member = torch.zeros_like(d, dtype=torch.bool)                       # (B, Q, N)
     return member.scatter_(2, index, torch.isfinite(dist))
 
 
@@ -183,11 +184,12 @@ class MGTRDecoder(nn.Module):
         xy, mask = enc.positions[..., :2], enc.mask                          # (B, N, 2), (B, N)
         b, k = path.shape[:2]
         parts = [mask[:, None, :a].expand(b, k, a)]                          # every agent
-        for kind, (lo, hi) in (("map", (a, a + m)), ("lidar", (a + m, xy.shape[1]))):
+        kinds = ((a, a + m, cfg.num_motion_map_tokens, cfg.num_trajectory_map_tokens),
+                 (a + m, xy.shape[1], cfg.num_motion_lidar_tokens,
+                  cfg.num_trajectory_lidar_tokens))
+        for lo, hi, n_theta, n_eta in kinds:                                  # map, then LiDAR
             if hi == lo:
                 continue
-            n_theta = getattr(cfg, f"num_motion_{kind}_tokens")
-            n_eta = getattr(cfg, f"num_trajectory_{kind}_tokens")
             theta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], centre[:, None, None],
                                       n_theta)                                # (B, 1, n)
             eta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], path, n_eta)  # (B, K, n)
