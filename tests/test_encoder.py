@@ -12,7 +12,7 @@ from mgtr_ref.model import config as model_config
 from mgtr_ref.model.encoder import MGTREncoder
 from mgtr_ref.model.future_state import future_state_loss
 from mgtr_ref.model.local_attention import (LocalAttentionLayer, allowed_from_knn,
-                                            dense_attention, knn)
+                                            dense_attention, distances, knn, smallest)
 from mgtr_ref.model.polyline_encoder import PolylineEncoder
 from mgtr_ref.model.positional_encoding import sine_encoding
 
@@ -44,6 +44,34 @@ def test_knn_matches_brute_force():
             d = torch.linalg.norm(pos[b] - pos[b, i], dim=-1).masked_fill(~mask[b], 1e9)
             expected = set(torch.argsort(d)[:8].tolist())
             assert set(index[b, i][valid[b, i]].tolist()) == expected
+
+
+def test_tied_neighbours_go_to_the_lower_index_whatever_the_padding():
+    """Points on a lattice tie at the k-th distance; the choice must not depend on padding
+    or memory layout (it did with ``topk``: 11 of 106 neighbourhoods changed with padding)."""
+    grid = torch.stack(torch.meshgrid(torch.arange(7.0), torch.arange(7.0), indexing="ij"), -1)
+    pos = torch.cat([grid.reshape(1, 49, 2) * 3.5, torch.zeros(1, 49, 1)], -1)   # 3.5 m lattice
+    mask = torch.ones(1, 49, dtype=torch.bool)
+    index, valid = knn(pos, mask, 6)
+    centre = 3 * 7 + 3                              # 4 neighbours at 3.5 m, 4 more at 4.95 m
+    d = torch.linalg.norm(pos[0] - pos[0, centre], dim=-1)
+    order = sorted(range(49), key=lambda j: (d[j].item(), j))           # distance, then index
+    assert index[0, centre].tolist() == order[:6]
+    padded = torch.cat([pos, torch.full((1, 30, 3), 1e3)], 1)
+    more = torch.cat([mask, torch.zeros(1, 30, dtype=torch.bool)], 1)
+    index2, valid2 = knn(padded, more, 6, chunk=5)
+    assert torch.equal(index2[:, :49], index) and torch.equal(valid2[:, :49], valid)
+    values, idx = smallest(torch.tensor([[2.0, 1.0, 1.0, float("inf"), 1.0, 0.0]]), 3)
+    assert idx[0].tolist() == [5, 1, 2] and values[0].tolist() == [0, 1, 1]
+
+
+def test_distances_are_computed_directly():
+    """No |a|^2 + |b|^2 - 2ab cancellation: a centimetre apart, 3 km from the origin."""
+    a = torch.tensor([[[3000.0, 3000.0]] * 30])
+    b = a + torch.tensor([0.01, 0.0])
+    expected = torch.linalg.norm(a.double() - b.double(), dim=-1)[0]
+    torch.testing.assert_close(distances(a, b)[0].diagonal().double(), expected, rtol=1e-3,
+                               atol=1e-5)
 
 
 def test_local_attention_equals_dense_reference_on_the_same_neighbourhoods():
@@ -92,10 +120,12 @@ def test_extra_padding_changes_nothing(tiny_setup):
         a = encoder(collate(samples, inputs))
         b = encoder(collate(samples, more))                      # 18 extra padded tokens
         c = encoder(collate(samples[:1], inputs))                # another batch composition
-    torch.testing.assert_close(a.agent_tokens, b.agent_tokens, atol=5e-4, rtol=1e-4)
-    torch.testing.assert_close(a.future_states, b.future_states, atol=5e-3, rtol=1e-4)
+    # the same neighbourhoods in the same order (ties broken by token order, not memory
+    # layout): measured equal to the bit; before ties were ordered, 3e-4 apart
+    torch.testing.assert_close(a.agent_tokens, b.agent_tokens, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(a.future_states, b.future_states, atol=1e-4, rtol=1e-5)
     torch.testing.assert_close(a.agent_tokens[:1, : c.agent_tokens.shape[1]], c.agent_tokens,
-                               atol=5e-4, rtol=1e-4)
+                               atol=1e-5, rtol=1e-5)
 
 
 def test_moving_the_world_leaves_encoder_outputs_unchanged(tiny_setup):

@@ -53,6 +53,7 @@ from torch import nn
 from mgtr_ref.model.attention import masked_attention, merge_heads, split_heads
 from mgtr_ref.model.encoder import EncoderOutput
 from mgtr_ref.model.intention_goals import goal_type_index
+from mgtr_ref.model.local_attention import distances, smallest
 from mgtr_ref.model.polyline_encoder import mlp
 from mgtr_ref.model.positional_encoding import sine_encoding
 
@@ -94,9 +95,9 @@ def nearest_to_points(token_xy, token_mask, points, count: int) -> torch.Tensor:
 
     token_xy (B, N, 2), token_mask (B, N), points (B, Q, W, 2) -> (B, Q, N) bool."""
     b, q, w, _ = points.shape
-    d = torch.cdist(points.flatten(1, 2), token_xy).view(b, q, w, -1).amin(2)  # (B, Q, N)
+    d = distances(points.flatten(1, 2), token_xy).view(b, q, w, -1).amin(2)  # (B, Q, N)
     d = d.masked_fill(~token_mask[:, None], float("inf"))
-    dist, index = d.topk(min(count, token_xy.shape[1]), largest=False, sorted=False)  # (B,Q,S)
+    dist, index = smallest(d, min(count, token_xy.shape[1]))                 # (B, Q, S)
     member = torch.zeros_like(d, dtype=torch.bool)                       # (B, Q, N)
     return member.scatter_(2, index, torch.isfinite(dist))
 

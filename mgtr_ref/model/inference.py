@@ -18,13 +18,14 @@ import torch
 
 from mgtr_ref.model.decoder import MEAN
 from mgtr_ref.model.intention_goals import goal_type_index
+from mgtr_ref.model.local_attention import distances
 
 
 def nms(probs: torch.Tensor, endpoints: torch.Tensor, threshold: torch.Tensor,
         num_modes: int) -> torch.Tensor:
     """Greedy endpoint NMS: probs (B, K), endpoints (B, K, 2), threshold (B,) -> (B, M) indices."""
     b, k = probs.shape
-    dist = torch.cdist(endpoints, endpoints)                               # (B, K, K)
+    dist = distances(endpoints, endpoints)                               # (B, K, K)
     alive = torch.ones(b, k, dtype=torch.bool, device=probs.device)
     taken = torch.zeros(b, k, dtype=torch.bool, device=probs.device)
     picks = []

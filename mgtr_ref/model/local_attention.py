@@ -28,6 +28,32 @@ from mgtr_ref.model.attention import (attention_weights, masked_attention, merge
                                       split_heads)
 
 
+def distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Euclidean distances (..., M, D), (..., N, D) -> (..., M, N), each computed directly.
+
+    ``torch.cdist``'s default turns this into a matrix product (|a|² + |b|² - 2a·b) once
+    there are more than 25 rows. That loses digits to cancellation at tens of metres, so
+    near-equal distances swap order, and on CPU we measured the product's rounding to differ
+    between processes (about 1 in 12 first calls): the kNN sets, the θ/η memberships and so
+    the trained weights of one seed then differed between runs."""
+    return torch.cdist(a, b, compute_mode="donot_use_mm_for_euclid_dist")
+
+
+def smallest(d: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``k`` smallest of non-negative float32 ``d`` (..., N) along the last axis, ties
+    going to the lower index: (values, indices), each (..., k), nearest first.
+
+    Exact distances tie often (map points lie on a lattice, tokens of two granularities share
+    a centre), and ``topk`` alone breaks ties by where they sit in memory, so extra padding
+    would change the neighbourhoods. Non-negative floats order as their bit patterns, so the
+    key (bits << 32) | index orders by distance, then by index, with no rounding; sorted, so
+    the attention also sums the neighbours in one order."""
+    bits = d.float().contiguous().view(torch.int32).to(torch.int64)
+    order = torch.arange(d.shape[-1], device=d.device)
+    index = ((bits << 32) | order).topk(k, largest=False).indices
+    return d.gather(-1, index), index
+
+
 def knn(positions: torch.Tensor, mask: torch.Tensor, k: int, chunk: int = 1024):
     """k nearest valid tokens of every token (itself included).
 
@@ -40,9 +66,9 @@ def knn(positions: torch.Tensor, mask: torch.Tensor, k: int, chunk: int = 1024):
     index = torch.zeros(b, n, k, dtype=torch.long, device=positions.device)
     dist = torch.full((b, n, k), float("inf"), device=positions.device)
     for start in range(0, n, chunk):  # chunks of queries bound the distance matrix
-        d = torch.cdist(positions[:, start: start + chunk].float(), positions.float())  # (B, c, N)
+        d = distances(positions[:, start: start + chunk].float(), positions.float())  # (B, c, N)
         d = d.masked_fill(~mask[:, None, :], float("inf"))
-        near = d.topk(k, largest=False, sorted=False)
+        near = smallest(d, k)
         dist[:, start: start + chunk], index[:, start: start + chunk] = near
     valid = torch.isfinite(dist) & mask[..., None]
     return index.masked_fill(~valid, 0), valid
