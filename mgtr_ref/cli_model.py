@@ -2,8 +2,18 @@
 
     mgtr-ref goals --data FILE [FILE ...] --k 64 --out goals.npz     K-means intention goals
     mgtr-ref describe --preset paper|laptop|tiny [--ablation ROW] [--json]
-    mgtr-ref train --preset tiny --data FILE [FILE ...] --out RUN_DIR [--epochs N]
-    mgtr-ref predict --checkpoint RUN_DIR/checkpoint.pt --data FILE --out P.npz [--png DIR]
+    mgtr-ref train --preset tiny --data FILE|DIR|GLOB ... --out RUN_DIR [--epochs N]
+                   [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
+                   [--checkpoint-every N] [--cache DIR] [--workers N]
+    mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
+
+``train`` writes into RUN_DIR: ``last.pt`` (after every epoch, and every ``--checkpoint-every``
+steps: what ``--resume`` continues from), ``best.pt`` (the epoch of the highest average mAP on
+``--val``), ``metrics.jsonl`` (one JSON line per epoch and per intermediate checkpoint: epochs
+and steps done, learning rate, mean loss terms, samples/s, and the validation metrics) and
+``cache/`` (the content-keyed sample cache, unless ``--cache`` names a shared one). It refuses
+a RUN_DIR that already holds a run unless ``--resume`` (continue it) or ``--overwrite``
+(start again; the cache is kept, as its entries are keyed by content).
 
 ``describe --json`` prints ``{"config": {...every field...}, "parameters": {module: count},
 "total_parameters": int}``. ``predict`` writes the ``Predictions`` file of
@@ -22,19 +32,19 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtr_ref.cli_checks import (check_device, check_output_file, positive_int,
-                                 refuse_overwriting_inputs)
+from mgtr_ref.cli_checks import (check_device, check_output_file, nonnegative_int,
+                                 positive_int, refuse_overwriting_inputs)
 
 DATA_HELP = "TFRecord files, directories (their shards) or glob patterns"
 PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
 
 
-def _data_files(data: list[str]) -> list:
+def _data_files(data: list[str], flag: str = "--data") -> list:
     """--data as files (files, directories, glob patterns), said on stderr before the work."""
     from mgtr_ref.io import scenario_files
 
     files = scenario_files(data)
-    print(f"--data: {len(files)} TFRecord file(s)", file=sys.stderr)
+    print(f"{flag}: {len(files)} TFRecord file(s)", file=sys.stderr)
     return files
 
 
@@ -89,25 +99,40 @@ def _describe(args) -> None:
 
 def _train(args) -> None:
     from mgtr_ref.model.intention_goals import load_goals
-    from mgtr_ref.training import train
+    from mgtr_ref.training import RUN_FILES, train
 
     from mgtr_ref.runtime import configure_threads
 
     check_device(args.device)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: not a directory")
+    held = sorted(p.name for p in out.iterdir() if p.name != "cache") if out.is_dir() else []
+    if held and not (args.resume or args.overwrite):
+        raise ValueError(f"--out {out} already holds {', '.join(held[:5])}: give --resume "
+                         f"to continue that run or --overwrite to start it again")
     args.data = _data_files(args.data)
-    refuse_overwriting_inputs({"--out": Path(args.out) / "checkpoint.pt"},
-                              {"--data": args.data, "--goals": args.goals})
+    args.val = _data_files(args.val, "--val") if args.val else None
+    for name in RUN_FILES:
+        refuse_overwriting_inputs({"--out": out / name},
+                                  {"--data": args.data, "--val": args.val,
+                                   "--goals": args.goals})
     configure_threads()
     goals = load_goals(args.goals) if args.goals else None
     wanted = _config(args).decoder.num_goals
     if goals is not None and goals.shape[1] != wanted:
         raise ValueError(f"--goals {args.goals}: {goals.shape[1]} goals per type, the "
                          f"--preset {args.preset} model needs K = {wanted}")
-    model = train(_config(args), args.data, args.out, goals=goals, device=args.device,
-                  epochs=args.epochs, precision=args.precision)
+    model = train(_config(args), args.data, out, goals=goals, device=args.device,
+                  epochs=args.epochs, precision=args.precision, val_files=args.val,
+                  val_scenes=args.val_scenes, resume=args.resume,
+                  checkpoint_every=args.checkpoint_every, cache_dir=args.cache,
+                  workers=args.workers)
     last = model.history[-1]
+    best = f"; best.pt: val mAP {max(h['val_mAP'] for h in model.history):.4f}" \
+        if "val_mAP" in last else ""
     print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
-          f"{last['samples_per_s']:.1f} samples/s; wrote {Path(args.out) / 'checkpoint.pt'}")
+          f"{last['samples_per_s']:.1f} samples/s; wrote {out / 'last.pt'}{best}")
 
 
 def _predict(args) -> None:
@@ -174,6 +199,20 @@ def add_commands(sub) -> None:
             p.add_argument("--device", default="cpu", help="cpu or cuda")
             p.add_argument("--precision", choices=PRECISIONS, default="auto",
                            help="bf16 autocast where native (auto), or force fp32 / bf16")
+            p.add_argument("--val", nargs="+", help="validation scenarios, scored with the "
+                           "official metrics after every epoch (" + DATA_HELP + ")")
+            p.add_argument("--val-scenes", type=positive_int,
+                           help="score the first N validation scenes only")
+            run_dir = p.add_mutually_exclusive_group()
+            run_dir.add_argument("--resume", action="store_true",
+                                 help="continue the run in --out from its last.pt")
+            run_dir.add_argument("--overwrite", action="store_true",
+                                 help="start the run in --out again (keeps its cache)")
+            p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
+                           help="also write last.pt every N steps")
+            p.add_argument("--cache", help="sample cache directory (default RUN_DIR/cache)")
+            p.add_argument("--workers", type=nonnegative_int, default=0,
+                           help="DataLoader worker processes (default 0: in the main one)")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
     pred.add_argument("--checkpoint", required=True)
     pred.add_argument("--data", required=True, nargs="+", help=DATA_HELP)

@@ -1,17 +1,39 @@
-"""Training and prediction loops for MGTR: simple, seeded, and CPU-first (uses a GPU if asked).
+"""Training and prediction loops for MGTR: seeded, resumable, CPU-first (uses a GPU if asked).
 
-``train(config, data_files, out_dir)`` reads the scenarios, preprocesses them once into a
-``SampleCache`` (``out_dir/cache``), computes the intention goals from the training split when
-none are given, and runs AdamW with the paper's step schedule, printing a progress bar with the
-loss and samples/s. It writes ``out_dir/checkpoint.pt`` (weights, config, goals, loss history)
-after every epoch, atomically. ``load_checkpoint`` reads it back with
-``torch.load(..., weights_only=True)``; ``predict_files`` runs a checkpoint on scenario files and
-returns the project's ``Predictions``.
+``train(config, data_files, out_dir)``:
 
-Deviations from the paper: none in the loop (the schedule is Sec. IV-B's).
+1. **Preprocess** (``prepare``): streams the scenarios of ``data_files`` once, one at a time,
+   into the content-keyed ``SampleCache`` (``out_dir/cache`` or ``cache_dir``), collecting the
+   endpoints for the intention goals on the way (K-means, when no goals are given).
+2. **Stream** (``SampleDataset``): a ``torch.utils.data`` dataset of (cache file, row) pairs,
+   read through a ``DataLoader`` (``workers`` processes; pinned memory on CUDA). Memory holds
+   one pair per sample, not the samples, so it does not grow with the split.
+3. **Train**: AdamW with the paper's step schedule; the batches of epoch ``e`` are a
+   permutation drawn from ``(seed, e)`` alone (``epoch_batches``). A batch is
+   ``batch_size`` *agent samples* (see the deviations table).
+4. **Validate** after every epoch on ``val_files`` with the official metrics (averages and
+   per type and horizon), keep ``best.pt`` (highest average mAP).
+5. **Checkpoint** ``last.pt`` after every epoch and every ``checkpoint_every`` steps: weights,
+   optimiser, epoch and step, the torch RNG state and the epoch's running loss sums, so that
+   ``resume=True`` continues with bit-identical weights on the CPU (tested, also from a run
+   killed mid-epoch). Every checkpoint is written atomically; ``load_checkpoint`` reads one
+   with ``torch.load(..., weights_only=True)``.
+6. **Log** one JSON line per epoch and per intermediate checkpoint to ``metrics.jsonl``:
+   ``kind`` ("epoch" or "train"), ``epoch`` (done), ``step`` (done), ``lr``, ``loss`` (mean
+   of each term over the epoch's samples so far), ``samples_per_s`` and, per epoch with
+   validation, ``val`` (``minADE`` ... ``SoftmAP`` averages and ``by_type_and_horizon``).
+
+``predict_scenarios`` and ``predict_samples`` run a model and return the
+project's ``Predictions``.
+
+Deviations from the paper: none in the loop (the schedule is Sec. IV-B's); batches count
+agents, not scenes (deviations table).
 """
 from __future__ import annotations
 
+import functools
+import json
+import math
 import time
 import warnings
 from pathlib import Path
@@ -19,15 +41,20 @@ from typing import Iterable
 
 import numpy as np
 import torch
+from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
+from mgtr_ref.inputs.sample import AgentSample, SampleCache, collate, scene_samples
 from mgtr_ref.io import iter_scenarios
+from mgtr_ref.metrics.config import METRICS
+from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
 from mgtr_ref.predictions import Predictions
 from mgtr_ref.runtime import autocast, resolve_precision
 from mgtr_ref.utils import atomic_file, seed_everything
+
+RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl")  # what a fresh run replaces
 
 
 def read_all(files: Iterable) -> list:
@@ -46,13 +73,14 @@ def learning_rate(config: MGTRConfig, epoch: int) -> float:
 
 
 def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int,
-                    epochs: int | None = None) -> None:
+                    epochs: int | None = None, extra: dict | None = None) -> None:
     """Weights, config, goals and history, written atomically (weights-only loadable), with
-    the epochs done and asked for: ``finished`` says whether the run reached them."""
+    the epochs done and asked for: ``finished`` says whether the run reached them. ``extra``:
+    what a resumed run needs (optimiser, RNG states, step)."""
     epochs = epoch if epochs is None else epochs
     state = {"state_dict": model.state_dict(), "config": model.config.to_dict(),
              "goals": model.decoder.goals.cpu(), "history": history, "epoch": epoch,
-             "epochs": epochs, "finished": epoch >= epochs}
+             "epochs": epochs, "finished": epoch >= epochs, **(extra or {})}
     with atomic_file(path) as fh:
         torch.save(state, fh)
 
@@ -75,81 +103,288 @@ def load_checkpoint(path, device: str = "cpu") -> MGTR:
     return model.to(device).eval()
 
 
-def _goals(config: MGTRConfig, scenarios) -> np.ndarray:
+class SampleDataset(Dataset):
+    """Agent samples read from the ``SampleCache`` on demand: memory holds one (file, row)
+    pair per sample, so it does not grow with the samples' size."""
+
+    def __init__(self, entries: list[tuple[str, int]]):
+        self.index = [(path, i) for path, count in entries for i in range(count)]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, j: int) -> AgentSample:
+        return SampleCache.load(*self.index[j])
+
+
+def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "preprocess",
+            limit: int | None = None):
+    """Stream the scenarios of ``files`` once, filling the cache: returns the cache entries,
+    the endpoints by type (for the goals) and the number of scenes. With ``limit``, the first
+    ``limit`` scenes only; their ``Scenario`` objects are then kept and returned too."""
+    entries: list[tuple[str, int]] = []
+    kept: list = []
+
+    def scenes():
+        for f in files:
+            for scenario in iter_scenarios(f):
+                if limit is not None and len(entries) >= limit:
+                    return
+                entries.append(cache.entry(scenario))
+                if limit is not None:
+                    kept.append(scenario)
+                yield scenario
+
+    bar = tqdm(scenes(), desc=desc, unit="scene", disable=not progress, leave=False)
+    endpoints = endpoints_by_type(bar)
+    return entries, endpoints, kept
+
+
+def _merge_goals(config: MGTRConfig, endpoints) -> np.ndarray:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        goals = compute_goals(endpoints_by_type(scenarios), config.decoder.num_goals,
-                              config.train.seed)
+        goals = compute_goals(endpoints, config.decoder.num_goals, config.train.seed)
     for w in caught:
         tqdm.write(f"goals: {w.message}")
     return goals
 
 
+def epoch_batches(config: MGTRConfig, n: int, epoch: int) -> list[np.ndarray]:
+    """The sample indices of every batch of ``epoch``: a permutation drawn from the seed and
+    the epoch alone, so that a resumed run sees the same order without saved sampler state."""
+    order = np.random.default_rng([config.train.seed, epoch]).permutation(n)
+    size = config.train.batch_size
+    return [order[i: i + size] for i in range(0, n, size)]
+
+
 def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = None,
           device: str = "cpu", epochs: int | None = None, progress: bool = True,
-          precision: str = "fp32") -> MGTR:
+          precision: str = "fp32", val_files=None, val_scenes: int | None = None,
+          resume: bool = False, checkpoint_every: int | None = None,
+          cache_dir=None, workers: int = 0) -> MGTR:
     """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model.
 
     ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed.
+    ``val_files``: scored with the official metrics after every epoch (the first
+    ``val_scenes``); ``best.pt`` keeps the epoch of the highest average mAP. ``resume``:
+    continue from ``out_dir/last.pt`` (bit-exact on CPU). ``checkpoint_every``: also write
+    ``last.pt`` every that many steps. ``cache_dir``: the sample cache (default
+    ``out_dir/cache``; content-keyed, so runs may share one). ``workers``: DataLoader workers.
     Runs with ``torch.use_deterministic_algorithms``: the CPU kernels that accumulate
     gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
     and two runs with one seed drift apart by about 1e-4 within two epochs."""
     previous = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True)
     try:
-        return _train(config, data_files, out_dir, goals, device, epochs, progress, precision)
+        return _Run(config, data_files, out_dir, goals, device, epochs, progress, precision,
+                    val_files, val_scenes, resume, checkpoint_every, cache_dir,
+                    workers).run()
     finally:
         torch.use_deterministic_algorithms(previous)
 
 
-def _train(config: MGTRConfig, data_files, out_dir, goals, device: str, epochs: int | None,
-           progress: bool, precision: str) -> MGTR:
+class _Run:
+    """One training run: its data, model, optimiser, logs and checkpoints."""
+
+    def __init__(self, config, data_files, out_dir, goals, device, epochs, progress,
+                 precision, val_files, val_scenes, resume, checkpoint_every, cache_dir,
+                 workers):
+        self.config, self.device, self.progress = config, device, progress
+        self.chosen = resolve_precision(precision, device)
+        self.say(f"precision: {self.chosen.name} ({self.chosen.reason})")
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.epochs = epochs or config.train.epochs
+        self.checkpoint_every, self.workers = checkpoint_every, workers
+        cache = SampleCache(Path(cache_dir) if cache_dir else self.out / "cache",
+                            config.inputs)
+        entries, endpoints, _ = prepare(data_files, cache, progress)
+        self.data = SampleDataset(entries)
+        if not len(self.data):
+            raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
+        self.say(f"data: {len(entries)} scene(s), {len(self.data)} agent(s) to predict")
+        self.val = None
+        if val_files:
+            val_entries, _, val_scenarios = prepare(val_files, cache, progress, "validation",
+                                                    val_scenes or 10 ** 12)
+            self.val = (SampleDataset(val_entries), val_scenarios)
+            self.say(f"validation: {len(val_scenarios)} scene(s), "
+                     f"{len(self.val[0])} agent(s)")
+        # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
+        # draws from torch's generator) and a warm one give the same weights.
+        seed_everything(config.train.seed)
+        self.model = MGTR(config, _merge_goals(config, endpoints) if goals is None
+                          else goals).to(device)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=config.train.learning_rate,
+                                     weight_decay=config.train.weight_decay)
+        self.history: list[dict] = []
+        self.epoch, self.step_in_epoch, self.step, self.best = 0, 0, 0, -math.inf
+        self.sums: dict[str, float] = {}                # loss terms x samples, this epoch
+        self.count = 0                                  # samples, this epoch
+        if resume:
+            self._resume()
+        else:
+            for name in RUN_FILES:
+                (self.out / name).unlink(missing_ok=True)
+
+    def say(self, line: str) -> None:
+        if self.progress:
+            tqdm.write(line)
+
+    def run(self) -> MGTR:
+        cfg = self.config
+        collate_fn = functools.partial(collate, config=cfg.inputs)
+        while self.epoch < self.epochs:
+            for group in self.opt.param_groups:
+                group["lr"] = learning_rate(cfg, self.epoch)
+            batches = epoch_batches(cfg, len(self.data), self.epoch)
+            loader = DataLoader(self.data, batch_sampler=batches[self.step_in_epoch:],
+                                collate_fn=collate_fn, num_workers=self.workers,
+                                pin_memory=torch.device(self.device).type == "cuda")
+            self.model.train()
+            bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{self.epochs}",
+                       disable=not self.progress, leave=False, initial=self.step_in_epoch,
+                       total=len(batches))
+            start, done = time.perf_counter(), self.count   # sums and count: of this epoch
+            for batch in bar:
+                terms = self._step(batch.to(self.device, non_blocking=True))
+                n = len(batch.scenario_id)
+                for key, value in terms.items():
+                    self.sums[key] = self.sums.get(key, 0.0) + value * n
+                self.count += n
+                self.step_in_epoch += 1
+                self.step += 1
+                rate = (self.count - done) / (time.perf_counter() - start)
+                bar.set_postfix(loss=f"{terms['total']:.1f}", samples_per_s=f"{rate:.1f}")
+                if (self.checkpoint_every and self.step % self.checkpoint_every == 0
+                        and self.step_in_epoch < len(batches)):
+                    self._log({"kind": "train", **self._train_record(rate)})
+                    self._save(self.out / "last.pt")
+            record = self._train_record((self.count - done) / (time.perf_counter() - start))
+            self.epoch, self.step_in_epoch, self.sums, self.count = self.epoch + 1, 0, {}, 0
+            record["epoch"] = self.epoch
+            if self.val is not None:
+                record["val"] = self._validate()
+            self.history.append({"epoch": self.epoch, "loss": record["loss"].get("total"),
+                                 "samples_per_s": record["samples_per_s"],
+                                 **({"val_mAP": record["val"]["mAP"]} if "val" in record
+                                    else {})})
+            self._log({"kind": "epoch", **record})
+            if self.val is not None and record["val"]["mAP"] > self.best:
+                self.best = record["val"]["mAP"]
+                self._save(self.out / "best.pt", optimiser=False)
+            self._save(self.out / "last.pt")
+        self.model.history = self.history
+        return self.model.eval()
+
+    def _step(self, batch) -> dict[str, float]:
+        with autocast(self.chosen, self.device):
+            loss = self.model.loss(batch)
+        self.opt.zero_grad()
+        loss["total"].backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.train.grad_clip)
+        self.opt.step()
+        return {key: float(value.detach()) for key, value in loss.items()}
+
+    def _train_record(self, rate) -> dict:
+        """Epochs done, steps done, learning rate, this epoch's mean loss terms, samples/s."""
+        return {"epoch": self.epoch, "step": self.step,
+                "lr": self.opt.param_groups[0]["lr"],
+                "loss": {key: value / max(self.count, 1) for key, value in self.sums.items()},
+                "samples_per_s": rate}
+
+    def _validate(self) -> dict:
+        """Official metrics of the model on the validation scenes: averages and the
+        per-type, per-horizon table (``{metric: {"TYPE_VEHICLE_5": value, ...}}``)."""
+        dataset, scenarios = self.val
+        samples = [dataset[j] for j in range(len(dataset))]
+        predictions = predict_samples(self.model, samples, self.config.train.batch_size)
+        metrics = evaluate_predictions(scenarios, predictions)
+        out = {name: metrics.average(name) for name in METRICS}
+        out["by_type_and_horizon"] = metrics.official_dict()
+        self.say(f"epoch {self.epoch} validation: " +
+                 ", ".join(f"{name} {out[name]:.4f}" for name in METRICS))
+        return out
+
+    def _log(self, record: dict) -> None:
+        with open(self.out / "metrics.jsonl", "a") as fh:
+            fh.write(json.dumps(record, allow_nan=False, default=_json_number) + "\n")
+
+    def _save(self, path: Path, optimiser: bool = True) -> None:
+        extra = {"best_mAP": self.best, "step": self.step, "step_in_epoch": self.step_in_epoch,
+                 "epoch_sums": dict(self.sums), "epoch_count": self.count}
+        if optimiser:
+            extra.update(optimizer=self.opt.state_dict(), rng_torch=torch.get_rng_state(),
+                         rng_cuda=(torch.cuda.get_rng_state_all()
+                                   if torch.cuda.is_available() else []))
+        save_checkpoint(path, self.model, self.history, self.epoch, self.epochs, extra)
+
+    def _resume(self) -> None:
+        path = self.out / "last.pt"
+        if not path.exists():
+            raise ValueError(f"--resume: {path} does not exist (nothing to resume)")
+        try:
+            state = torch.load(path, map_location=self.device, weights_only=True)
+            self.model.load_state_dict(state["state_dict"])
+            self.model.decoder.goals.copy_(state["goals"].to(self.device))
+            self.opt.load_state_dict(state["optimizer"])
+            torch.set_rng_state(state["rng_torch"])
+            if state["rng_cuda"] and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all(state["rng_cuda"])
+        except (KeyError, RuntimeError, ValueError, OSError) as exc:
+            raise ValueError(f"--resume: {path} is not a resumable checkpoint of this run "
+                             f"({type(exc).__name__}: {str(exc)[:200]})") from exc
+        if MGTRConfig.from_dict(state["config"]) != self.config:
+            raise ValueError(f"--resume: {path} was trained with another configuration")
+        self.history, self.epoch = list(state["history"]), int(state["epoch"])
+        self.step, self.step_in_epoch = int(state["step"]), int(state["step_in_epoch"])
+        self.best = float(state["best_mAP"])
+        self.sums, self.count = dict(state["epoch_sums"]), int(state["epoch_count"])
+        self._truncate_log()
+        self.say(f"resumed {path}: epoch {self.epoch}, step {self.step}")
+
+    def _truncate_log(self) -> None:
+        """Drop log lines written after the checkpoint (a run killed between the two) and a
+        line torn by a kill."""
+        log = self.out / "metrics.jsonl"
+        if not log.exists():
+            return
+        kept = [line for line in log.read_text().splitlines()
+                if _parsed_step(line) is not None and _parsed_step(line) <= self.step]
+        with atomic_file(log) as fh:
+            fh.write("".join(f"{line}\n" for line in kept).encode())
+
+
+def _parsed_step(line: str) -> int | None:
+    try:
+        return int(json.loads(line)["step"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _json_number(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def predict_samples(model: MGTR, samples, batch_size: int = 16,
+                    precision: str = "fp32") -> Predictions:
+    """``predict_scenarios`` on samples already made (for instance from the cache)."""
+    cfg = model.config.inputs
+    device = next(model.parameters()).device
     chosen = resolve_precision(precision, device)
-    if progress:
-        tqdm.write(f"precision: {chosen.name} ({chosen.reason})")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    scenarios = read_all(data_files)
-    cache = SampleCache(out / "cache", config.inputs)
-    samples = [s for scenario in scenarios for s in cache.samples(scenario)]
-    if not samples:
-        raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
-    if progress:
-        tqdm.write(f"data: {len(scenarios)} scene(s), {len(samples)} agent(s) to predict")
-    # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so draws
-    # from torch's generator) and a warm one give the same weights and sample order.
-    rng = seed_everything(config.train.seed)
-    model = MGTR(config, _goals(config, scenarios) if goals is None else goals).to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=config.train.learning_rate,
-                            weight_decay=config.train.weight_decay)
-    history: list[dict] = []
-    size = config.train.batch_size
-    for epoch in range(epochs or config.train.epochs):  # one pass over the samples each
-        for group in opt.param_groups:
-            group["lr"] = learning_rate(config, epoch)
-        order = rng.permutation(len(samples))
-        model.train()
-        bar = tqdm(range(0, len(order), size), desc=f"epoch {epoch + 1}", disable=not progress,
-                   leave=False)
-        total, count, start = 0.0, 0, time.perf_counter()
-        for i in bar:
-            batch = collate([samples[j] for j in order[i: i + size]], config.inputs).to(device)
-            with autocast(chosen, device):
-                loss = model.loss(batch)
-            opt.zero_grad()
-            loss["total"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
-            opt.step()
-            n = len(batch.scenario_id)
-            total, count = total + float(loss["total"].detach()) * n, count + n
-            bar.set_postfix(loss=f"{float(loss['total'].detach()):.1f}",
-                            samples_per_s=f"{count / (time.perf_counter() - start):.1f}")
-        history.append({"epoch": epoch + 1, "loss": total / count,
-                        "samples_per_s": count / (time.perf_counter() - start)})
-        save_checkpoint(out / "checkpoint.pt", model, history, epoch + 1,
-                        epochs or config.train.epochs)
-    model.history = history
-    return model.eval()
+    was_training = model.training
+    model.eval()
+    with autocast(chosen, device):
+        parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
+                 for i in range(0, len(samples), batch_size)]
+    model.train(was_training)
+    return Predictions(np.concatenate([p.scenario_id for p in parts]),
+                       np.concatenate([p.track_id for p in parts]),
+                       np.concatenate([p.trajectory for p in parts]),
+                       np.concatenate([p.score for p in parts]),
+                       track_index=np.concatenate([p.track_index for p in parts]))
 
 
 def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16,
@@ -158,13 +393,4 @@ def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16,
     (``precision`` as in ``train``)."""
     cfg = model.config.inputs
     samples = [s for scenario in scenarios for s in scene_samples(scenario, cfg)]
-    device = next(model.parameters()).device
-    chosen = resolve_precision(precision, device)
-    with autocast(chosen, device):
-        parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
-                 for i in range(0, len(samples), batch_size)]
-    return Predictions(np.concatenate([p.scenario_id for p in parts]),
-                       np.concatenate([p.track_id for p in parts]),
-                       np.concatenate([p.trajectory for p in parts]),
-                       np.concatenate([p.score for p in parts]),
-                       track_index=np.concatenate([p.track_index for p in parts]))
+    return predict_samples(model, samples, batch_size, precision)

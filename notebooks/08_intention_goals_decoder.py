@@ -203,11 +203,13 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
     print(f"{name:>44}: {k}, p = {float(probs[k]):.2f}, ends {error:5.2f} m from the truth")
 
 # %% [markdown]
-# The mode that learns this future ends on it, and the classifier ranks it first. (When the
-# goals of a tiny split still held repeated endpoints, three identical queries shared one
-# probability and this check failed: goals are now distinct, `compute_goals`.) Notebook 9
-# scores the whole fit with the metrics; telling modes apart in *new* scenes needs a real
-# training split.
+# The mode that learns this future ends on it, within a few decimetres. The classifier is
+# less settled after 80 epochs on 3 scenes: here it ranks another mode first, one that ends
+# metres away, so the regression is learned before the ranking. (When the goals of a tiny
+# split still held repeated endpoints, three identical queries shared one probability and
+# could not be ranked at all: goals are now distinct, `compute_goals`.) Notebook 9 trains
+# longer and scores the whole fit with the metrics; telling modes apart in *new* scenes
+# needs a real training split.
 #
 # ## Summary
 # * Intention goals: K-means centres of 8 s endpoints per type, in the agent frame.

@@ -34,7 +34,7 @@ def run(tmp_path_factory):
     shutil.copy(SAMPLES, data)
     assert main(["train", "--preset", "tiny", "--data", str(data), "--out", str(root / "run"),
                  "--epochs", "1", "--precision", "fp32"]) == 0
-    checkpoint = root / "run" / "checkpoint.pt"
+    checkpoint = root / "run" / "last.pt"
     predictions = root / "p.npz"
     assert main(["predict", "--checkpoint", str(checkpoint), "--data", str(data),
                  "--out", str(predictions), "--precision", "fp32"]) == 0
@@ -193,7 +193,7 @@ def test_bad_goals_files_are_refused_before_training(run, capsys, tmp_path, goal
     code, err = _run(["train", "--preset", "tiny", "--data", str(data), "--goals", str(path),
                       "--out", str(tmp_path / "run")], capsys)
     assert code == 2 and str(path) in err and message in err, err
-    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    assert not (tmp_path / "run" / "last.pt").exists()
 
 
 @pytest.mark.parametrize("content", ["empty", "truncated", "text", "other_tensors"])
@@ -371,12 +371,14 @@ def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):
     cmd = [sys.executable, "-m", "mgtr_ref.cli", "train", "--preset", "tiny", "--data",
            SAMPLES, "--out", str(run_dir), "--precision", "fp32"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _kill_when(proc, lambda: (run_dir / "checkpoint.pt").exists())
-    model = load_checkpoint(run_dir / "checkpoint.pt")                 # complete and loadable
+    _kill_when(proc, lambda: (run_dir / "last.pt").exists())
+    model = load_checkpoint(run_dir / "last.pt")                 # complete and loadable
     assert model.history and model.history[-1]["epoch"] >= 1
     visible = [p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith(".")]
     for path in visible:                                               # no torn visible file
-        assert path.suffix in (".pt", ".npz"), path
+        assert path.suffix in (".pt", ".npz", ".jsonl"), path
+    lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["epoch"] for line in lines[:1]] == [1]    # one line an epoch
 
 
 def test_simulate_never_replaces_shards_it_did_not_write(tmp_path, capsys):
@@ -402,7 +404,7 @@ def test_ctrl_c_stops_with_one_line(tmp_path):
     import time
 
     deadline = time.monotonic() + 120
-    while not (run_dir / "checkpoint.pt").exists():
+    while not (run_dir / "last.pt").exists():
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)

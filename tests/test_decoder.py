@@ -265,11 +265,11 @@ def test_train_predict_describe_commands(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--preset", "tiny", "--data", SAMPLES, "--out", str(run),
                  "--epochs", "2"]) == 0
-    assert (run / "checkpoint.pt").exists()
-    model = load_checkpoint(run / "checkpoint.pt")
+    assert (run / "last.pt").exists()
+    model = load_checkpoint(run / "last.pt")
     assert [h["epoch"] for h in model.history] == [1, 2]
     out = tmp_path / "p.npz"
-    assert main(["predict", "--checkpoint", str(run / "checkpoint.pt"), "--data", SAMPLES,
+    assert main(["predict", "--checkpoint", str(run / "last.pt"), "--data", SAMPLES,
                  "--out", str(out), "--png", str(tmp_path / "png")]) == 0
     pred = Predictions.load(out)
     assert pred.trajectory.shape == (12, 6, 80, 2)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
+import zipfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
 from mgtr_ref.utils import atomic_file, read_npz
 
-CACHE_VERSION = 5  # bump when the preprocessing changes, to invalidate old caches
+CACHE_VERSION = 6  # bump when the preprocessing changes, to invalidate old caches
 
 
 @dataclass
@@ -121,9 +122,16 @@ class Batch:
     track_index: torch.Tensor
     scenario_id: list[str]
 
-    def to(self, device) -> "Batch":
+    def to(self, device, non_blocking: bool = False) -> "Batch":
         """The same batch on ``device``."""
-        return Batch(**{f.name: getattr(self, f.name).to(device)
+        return self._map(lambda t: t.to(device, non_blocking=non_blocking))
+
+    def pin_memory(self) -> "Batch":
+        """The batch in page-locked memory (``DataLoader(pin_memory=True)`` calls this)."""
+        return self._map(torch.Tensor.pin_memory)
+
+    def _map(self, fn) -> "Batch":
+        return Batch(**{f.name: fn(getattr(self, f.name))
                         if isinstance(getattr(self, f.name), torch.Tensor)
                         else getattr(self, f.name) for f in fields(self)})
 
@@ -191,19 +199,49 @@ class SampleCache:
         if path.exists():
             try:
                 f = read_npz(path, ValueError)
-                return [AgentSample(scenario_id=scenario.scenario_id,
-                                    **{fl.name: f[f"{i}/{fl.name}"] for fl in fields(AgentSample)
-                                       if fl.name != "scenario_id"})
-                        for i in range(int(f["count"]))]
+                return [_sample(f, i, scenario.scenario_id) for i in range(int(f["count"]))]
             except (ValueError, KeyError) as exc:
                 warnings.warn(f"sample cache {path} unreadable ({exc}); recomputing",
                               stacklevel=2)
+        return self._write(path, scenario)
+
+    def entry(self, scenario: Scenario) -> tuple[str, int]:
+        """(cache file, number of samples) of ``scenario``, computed first if missing: what
+        ``load`` needs, so that a dataset holds file names instead of samples."""
+        path = self._path(scenario)
+        if path.exists():
+            try:
+                with np.load(path, allow_pickle=False) as f:
+                    return str(path), int(f["count"])
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+                warnings.warn(f"sample cache {path} unreadable ({exc}); recomputing",
+                              stacklevel=2)
+        return str(path), len(self._write(path, scenario))
+
+    @staticmethod
+    def load(path, index: int) -> AgentSample:
+        """Sample ``index`` of a cache file written by this class (reads only its arrays)."""
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                return _sample(f, index, str(f["scenario_id"]))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"sample cache {path}: sample {index} unreadable ({exc}); "
+                             f"delete the file to recompute it") from exc
+
+    def _write(self, path: Path, scenario: Scenario) -> list[AgentSample]:
         samples = scene_samples(scenario, self.config)
         arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
                   for fl in fields(AgentSample) if fl.name != "scenario_id"}
         with atomic_file(path) as fh:
-            np.savez(fh, count=len(samples), **arrays)
+            np.savez(fh, count=len(samples), scenario_id=np.str_(scenario.scenario_id),
+                     **arrays)
         return samples
+
+
+def _sample(f, i: int, scenario_id: str) -> AgentSample:
+    return AgentSample(scenario_id=scenario_id,
+                       **{fl.name: f[f"{i}/{fl.name}"] for fl in fields(AgentSample)
+                          if fl.name != "scenario_id"})
 
 
 def content_digest(scenario: Scenario) -> str:

@@ -1,0 +1,154 @@
+"""The training engine (issue 14): streaming samples, validation with the official metrics,
+checkpoints a run can resume from bit-exactly, and run directories that are never clobbered."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mgtr_ref.cli import main
+from mgtr_ref.inputs.sample import SampleCache, scene_samples
+from mgtr_ref.model.mgtr import tiny
+from mgtr_ref.training import (SampleDataset, _Run, epoch_batches, load_checkpoint, prepare,
+                               read_all, train)
+
+SAMPLES = "data_samples/handmade_intersection.tfrecord"
+
+
+def _weights(path):
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+def _assert_same_weights(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+
+
+def _kill_after(monkeypatch, steps: int) -> None:
+    """The next run is interrupted (as by Ctrl-C) when it starts step ``steps + 1``."""
+    real_step, done = _Run._step, []
+
+    def step(self, batch):
+        if len(done) == steps:
+            raise KeyboardInterrupt
+        done.append(1)
+        return real_step(self, batch)
+
+    monkeypatch.setattr(_Run, "_step", step)
+
+
+def test_the_dataset_streams_the_cached_samples(tmp_path):
+    """The dataset holds (file, row) pairs only; its items equal the samples themselves."""
+    config = tiny().inputs
+    cache = SampleCache(tmp_path, config)
+    entries, endpoints, kept = prepare([SAMPLES], cache, limit=2)
+    data = SampleDataset(entries)
+    direct = [s for scene in read_all([SAMPLES])[:2] for s in scene_samples(scene, config)]
+    assert len(kept) == 2 and len(data) == len(direct) == 8
+    for got, want in zip((data[j] for j in range(len(data))), direct, strict=True):
+        assert got.scenario_id == want.scenario_id
+        for name, value in vars(want).items():
+            if name != "scenario_id":
+                np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+    assert all(isinstance(path, str) for path, _ in data.index)
+
+
+def test_batches_depend_on_the_seed_and_epoch_only():
+    config = tiny()
+    first = epoch_batches(config, 12, 3)
+    assert [b.tolist() for b in first] == [b.tolist() for b in epoch_batches(config, 12, 3)]
+    assert sorted(np.concatenate(first).tolist()) == list(range(12))
+    assert [len(b) for b in first] == [4, 4, 4]
+    assert np.concatenate(first).tolist() != np.concatenate(epoch_batches(config, 12, 4)).tolist()
+
+
+def test_resuming_gives_the_weights_of_an_uninterrupted_run(tmp_path, monkeypatch):
+    """4 epochs in one go == 2 epochs, then --resume to 4 == killed mid-epoch after a
+    --checkpoint-every checkpoint, then resumed: bit-identical weights and optimiser."""
+    cache = tmp_path / "cache"
+    train(tiny(), [SAMPLES], tmp_path / "whole", epochs=4, progress=False, cache_dir=cache)
+    train(tiny(), [SAMPLES], tmp_path / "split", epochs=2, progress=False, cache_dir=cache)
+    train(tiny(), [SAMPLES], tmp_path / "split", epochs=4, progress=False, cache_dir=cache,
+          resume=True)
+    whole = torch.load(tmp_path / "whole" / "last.pt", weights_only=True)
+    split = torch.load(tmp_path / "split" / "last.pt", weights_only=True)
+    _assert_same_weights(whole["state_dict"], split["state_dict"])
+    assert split["finished"] and split["step"] == whole["step"] == 12
+    assert [h["loss"] for h in split["history"]] == [h["loss"] for h in whole["history"]]
+
+    _kill_after(monkeypatch, 6)                               # in epoch 3, before its 1st step
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(), [SAMPLES], tmp_path / "killed", epochs=4, progress=False,
+              cache_dir=cache, checkpoint_every=2)
+    monkeypatch.undo()
+    state = torch.load(tmp_path / "killed" / "last.pt", weights_only=True)
+    assert (state["step"], state["epoch"], state["step_in_epoch"]) == (6, 2, 0)
+    train(tiny(), [SAMPLES], tmp_path / "killed", epochs=4, progress=False, cache_dir=cache,
+          resume=True, checkpoint_every=2)
+    killed = torch.load(tmp_path / "killed" / "last.pt", weights_only=True)
+    _assert_same_weights(whole["state_dict"], killed["state_dict"])
+    for a, b in zip(whole["optimizer"]["state"].values(),
+                    killed["optimizer"]["state"].values(), strict=True):
+        assert torch.equal(a["exp_avg_sq"], b["exp_avg_sq"])
+    lines = [json.loads(x) for x in (tmp_path / "killed" / "metrics.jsonl").read_text()
+             .splitlines()]
+    assert [x["step"] for x in lines if x["kind"] == "epoch"] == [3, 6, 9, 12]
+    assert [x["step"] for x in lines if x["kind"] == "train"] == [2, 4, 8, 10]
+
+
+def test_a_checkpoint_mid_epoch_resumes_inside_the_epoch(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    train(tiny(), [SAMPLES], tmp_path / "whole", epochs=2, progress=False, cache_dir=cache)
+    _kill_after(monkeypatch, 2)                               # in epoch 1, after 2 of 3 steps
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(), [SAMPLES], tmp_path / "run", epochs=2, progress=False, cache_dir=cache,
+              checkpoint_every=1)
+    monkeypatch.undo()
+    state = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert (state["epoch"], state["step_in_epoch"], state["finished"]) == (0, 2, False)
+    train(tiny(), [SAMPLES], tmp_path / "run", epochs=2, progress=False, cache_dir=cache,
+          resume=True)
+    whole = torch.load(tmp_path / "whole" / "last.pt", weights_only=True)
+    run = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    _assert_same_weights(whole["state_dict"], run["state_dict"])
+    assert [h["loss"] for h in run["history"]] == [h["loss"] for h in whole["history"]]
+
+
+def test_validation_logs_the_official_metrics_and_keeps_the_best(tmp_path):
+    run = tmp_path / "run"
+    model = train(tiny(), [SAMPLES], run, epochs=2, progress=False, val_files=[SAMPLES],
+                  val_scenes=2)
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [x["epoch"] for x in lines] == [1, 2]
+    for line in lines:
+        assert set(line["loss"]) >= {"total"} and line["lr"] > 0 and line["samples_per_s"] > 0
+        val = line["val"]
+        assert 0.0 <= val["mAP"] <= 1.0 and val["minADE"] > 0
+        assert set(val["by_type_and_horizon"]["mAP"]) >= {"TYPE_VEHICLE_15", "TYPE_CYCLIST_5"}
+    best_epoch = max(lines, key=lambda x: x["val"]["mAP"])["epoch"]
+    best = load_checkpoint(run / "best.pt")
+    assert best.checkpoint_info["epoch"] == best_epoch
+    assert [h["val_mAP"] for h in model.history] == [x["val"]["mAP"] for x in lines]
+
+
+def test_run_directories_are_never_clobbered(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = ["train", "--preset", "tiny", "--data", SAMPLES, "--out", str(run), "--epochs", "1"]
+    assert main(args) == 0
+    first = _weights(run / "last.pt")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "already holds" in err and "--resume" in err and "--overwrite" in err
+    _assert_same_weights(first, _weights(run / "last.pt"))            # untouched
+    with pytest.raises(SystemExit) as exc:                              # one or the other
+        main(args + ["--resume", "--overwrite"])
+    assert exc.value.code == 2
+    assert main(args + ["--overwrite"]) == 0                            # same seed, same run
+    _assert_same_weights(first, _weights(run / "last.pt"))
+    assert main([*args[:-1], "2", "--resume"]) == 0
+    assert load_checkpoint(run / "last.pt").checkpoint_info == {"epoch": 2, "epochs": 2,
+                                                                "finished": True}
+    empty = tmp_path / "fresh"
+    assert main([*args[:6], str(empty), "--resume"]) == 2
+    assert "last.pt does not exist" in capsys.readouterr().err
