@@ -118,10 +118,10 @@ class SampleDataset(Dataset):
 
 
 def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "preprocess",
-            limit: int | None = None):
-    """Stream the scenarios of ``files`` once, filling the cache: returns the cache entries,
-    the endpoints by type (for the goals) and the number of scenes. With ``limit``, the first
-    ``limit`` scenes only; their ``Scenario`` objects are then kept and returned too."""
+            limit: int | None = None, keep: bool = False):
+    """Stream the scenarios of ``files`` once (the first ``limit`` only, if given), filling
+    the cache. Returns the cache entries, the 8 s endpoints by type (for the goals) and, with
+    ``keep``, the ``Scenario`` objects (validation needs their ground truth), else []."""
     entries: list[tuple[str, int]] = []
     kept: list = []
 
@@ -131,7 +131,7 @@ def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "prep
                 if limit is not None and len(entries) >= limit:
                     return
                 entries.append(cache.entry(scenario))
-                if limit is not None:
+                if keep:
                     kept.append(scenario)
                 yield scenario
 
@@ -140,7 +140,7 @@ def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "prep
     return entries, endpoints, kept
 
 
-def _merge_goals(config: MGTRConfig, endpoints) -> np.ndarray:
+def _goals_from(config: MGTRConfig, endpoints) -> np.ndarray:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         goals = compute_goals(endpoints, config.decoder.num_goals, config.train.seed)
@@ -206,14 +206,14 @@ class _Run:
         self.val = None
         if val_files:
             val_entries, _, val_scenarios = prepare(val_files, cache, progress, "validation",
-                                                    val_scenes or 10 ** 12)
-            self.val = (SampleDataset(val_entries), val_scenarios)
-            self.say(f"validation: {len(val_scenarios)} scene(s), "
-                     f"{len(self.val[0])} agent(s)")
+                                                    val_scenes, keep=True)
+            val_data = SampleDataset(val_entries)      # read once: --val-scenes bounds it
+            self.val = ([val_data[j] for j in range(len(val_data))], val_scenarios)
+            self.say(f"validation: {len(val_scenarios)} scene(s), {len(self.val[0])} agent(s)")
         # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
         # draws from torch's generator) and a warm one give the same weights.
         seed_everything(config.train.seed)
-        self.model = MGTR(config, _merge_goals(config, endpoints) if goals is None
+        self.model = MGTR(config, _goals_from(config, endpoints) if goals is None
                           else goals).to(device)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=config.train.learning_rate,
                                      weight_decay=config.train.weight_decay)
@@ -296,8 +296,7 @@ class _Run:
     def _validate(self) -> dict:
         """Official metrics of the model on the validation scenes: averages and the
         per-type, per-horizon table (``{metric: {"TYPE_VEHICLE_5": value, ...}}``)."""
-        dataset, scenarios = self.val
-        samples = [dataset[j] for j in range(len(dataset))]
+        samples, scenarios = self.val
         predictions = predict_samples(self.model, samples, self.config.train.batch_size)
         metrics = evaluate_predictions(scenarios, predictions)
         out = {name: metrics.average(name) for name in METRICS}

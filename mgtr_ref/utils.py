@@ -50,7 +50,7 @@ def atomic_file(path) -> Iterator:
         raise
 
 
-def _check_npz_members(path) -> None:
+def check_npz_members(path) -> None:
     """Refuse an ``.npz`` whose arrays declare more bytes than the file holds (a crafted or
     truncated header would otherwise ask for any amount of memory) or hold Python objects."""
     with zipfile.ZipFile(path) as archive:
@@ -74,7 +74,7 @@ def read_npz(path, error: type[Exception]) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file (no pickles); ``error`` names the file when unreadable:
     missing, empty, truncated, not a zip, or with headers that do not match the data."""
     try:
-        _check_npz_members(path)
+        check_npz_members(path)
         with np.load(path, allow_pickle=False) as f:
             return {name: f[name] for name in f.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:

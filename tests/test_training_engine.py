@@ -42,7 +42,7 @@ def test_the_dataset_streams_the_cached_samples(tmp_path):
     """The dataset holds (file, row) pairs only; its items equal the samples themselves."""
     config = tiny().inputs
     cache = SampleCache(tmp_path, config)
-    entries, endpoints, kept = prepare([SAMPLES], cache, limit=2)
+    entries, endpoints, kept = prepare([SAMPLES], cache, limit=2, keep=True)
     data = SampleDataset(entries)
     direct = [s for scene in read_all([SAMPLES])[:2] for s in scene_samples(scene, config)]
     assert len(kept) == 2 and len(data) == len(direct) == 8

@@ -29,7 +29,7 @@ from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
 from mgtr_ref.lidar_net.extractor import weights_id
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.scenario import Scenario
-from mgtr_ref.utils import atomic_file, read_npz
+from mgtr_ref.utils import atomic_file, check_npz_members
 
 CACHE_VERSION = 6  # bump when the preprocessing changes, to invalidate old caches
 
@@ -195,15 +195,8 @@ class SampleCache:
     def samples(self, scenario: Scenario) -> list[AgentSample]:
         """Cached samples of ``scenario``, computed and written on the first request (and
         again if the cached file cannot be read)."""
-        path = self._path(scenario)
-        if path.exists():
-            try:
-                f = read_npz(path, ValueError)
-                return [_sample(f, i, scenario.scenario_id) for i in range(int(f["count"]))]
-            except (ValueError, KeyError) as exc:
-                warnings.warn(f"sample cache {path} unreadable ({exc}); recomputing",
-                              stacklevel=2)
-        return self._write(path, scenario)
+        path, count = self.entry(scenario)
+        return [self.load(path, i) for i in range(count)]
 
     def entry(self, scenario: Scenario) -> tuple[str, int]:
         """(cache file, number of samples) of ``scenario``, computed first if missing: what
@@ -211,6 +204,7 @@ class SampleCache:
         path = self._path(scenario)
         if path.exists():
             try:
+                check_npz_members(path)  # sizes declared within the file, no pickles
                 with np.load(path, allow_pickle=False) as f:
                     return str(path), int(f["count"])
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
