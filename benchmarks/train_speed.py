@@ -16,7 +16,9 @@ forward + backward + optimiser; the median step is reported. Printed per row:
   of the same precision, measured in the same run.
 
 ``--reference`` adds rows for the kept reference paths (``PolylineEncoder.reference`` in place of
-its packed forward), so a speed-up is a ratio measured side by side. ``--baseline REV`` adds rows
+its packed forward, ``LocalAttentionLayer._attend_gathered`` in place of the scores picked from
+one product, ``nn.Dropout`` in place of ``mgtr_ref.model.dropout``), so a speed-up is a ratio
+measured side by side. ``--baseline REV`` adds rows
 for the package as it was at git revision ``REV`` (checked out in a temporary worktree and run
 in a subprocess right after, on the same machine): the speed-up against an earlier version.
 Run it alone: another process on the same cores slows every row several-fold.
@@ -30,7 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import nullcontext
+from contextlib import ExitStack, nullcontext
 from pathlib import Path
 from unittest import mock
 
@@ -57,13 +59,29 @@ def matmul_rate(dtype, device: str, size: int = 2048, repeat: int = 5) -> float:
 
 
 def _reference_paths():
-    """Patch the fast paths back to their kept references (``--reference`` rows); a revision
-    from before the fast paths has nothing to patch."""
-    from mgtr_ref.model.polyline_encoder import PolylineEncoder
+    """Patch the fast paths back to their kept references (``--reference`` rows): the plain
+    polyline encoder, the local attention that gathers keys per neighbourhood, and
+    ``nn.Dropout``'s mask. A revision from before a fast path has nothing to patch there."""
+    import torch
 
-    if not hasattr(PolylineEncoder, "reference"):
-        return nullcontext()
-    return mock.patch.object(PolylineEncoder, "forward", PolylineEncoder.reference)
+    stack = ExitStack()
+    try:
+        from mgtr_ref.model.polyline_encoder import PolylineEncoder
+        if hasattr(PolylineEncoder, "reference"):
+            stack.enter_context(mock.patch.object(PolylineEncoder, "forward",
+                                                  PolylineEncoder.reference))
+        from mgtr_ref.model.local_attention import LocalAttentionLayer
+        if hasattr(LocalAttentionLayer, "_attend_gathered"):
+            stack.enter_context(mock.patch.object(LocalAttentionLayer, "_attend",
+                                                  LocalAttentionLayer._attend_gathered))
+        from mgtr_ref.model.dropout import Dropout
+
+        def plain_dropout(self, x):
+            return torch.nn.functional.dropout(x, self.p, self.training)
+        stack.enter_context(mock.patch.object(Dropout, "forward", plain_dropout))
+    except ImportError:                       # an older revision: no mgtr_ref.model.dropout
+        pass
+    return stack
 
 
 def measure(preset: str, precision: str, steps: int, device: str, reference: bool) -> dict:

@@ -92,8 +92,9 @@ plt.show()
 # query sees only its allowed keys (a boolean mask), and a query with none gets zero.
 
 # %%
-from mgtr_ref.model.attention import attention_weights, masked_attention
+from mgtr_ref.model.attention import attention_weights, masked_attention, masked_softmax
 
+print(inspect.getsource(masked_softmax))
 print(inspect.getsource(attention_weights))
 print(inspect.getsource(masked_attention))
 
@@ -109,9 +110,13 @@ print(inspect.getsource(dense_attention))
 # %% [markdown]
 # ## The local layer
 # The $N \times N$ mask wastes work: each row has only $k$ allowed keys. The local layer
-# projects keys and values once per token, **gathers** each query's $k$ neighbours, and calls
-# the same function on them, so memory is $O(N k C)$. On the kNN mask it must equal the dense
-# reference.
+# projects keys and values once per token. For a chunk of queries it computes the scores
+# against all keys with one matrix product, **picks** each query's $k$ neighbours from them
+# (`gather`: that is $\kappa$), takes the masked softmax over those $k$, and **gathers** the
+# $k$ neighbours' values, so the kept memory is $O(N k C)$. (Gathering the keys as well and
+# multiplying each query by its own $k$ keys is the same function, `_attend_gathered`, but on a
+# CPU many tiny matrix-vector products cost more than one product over a few hundred tokens.)
+# On the kNN mask it must equal the dense reference.
 
 # %%
 from mgtr_ref.model.positional_encoding import sine_encoding
@@ -174,8 +179,9 @@ print(f"untrained L1 future loss: {loss.item():.1f}")
 # %% [markdown]
 # ## Summary
 # * Each token attends to its $k$ nearest tokens: memory $O(NkC)$ instead of $O(N^2)$.
-# * One masked-attention function serves every attention; the local layer gathers $k$ keys per
-#   query and equals the dense masked reference on the same neighbourhoods.
+# * One masked softmax serves every attention; the local layer picks the $k$ neighbours'
+#   scores, gathers their values, and equals the dense masked reference on the same
+#   neighbourhoods.
 # * Future state enhancement predicts all agents' futures, re-encodes them and fuses them into
 #   the agent tokens; its L1 loss supervises it.
 #

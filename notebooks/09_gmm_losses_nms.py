@@ -165,10 +165,13 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # %% [markdown]
 # At 8 s every agent ends within a metre of the truth, the 40 m left turns and the cyclists
 # included: the model can fit what it sees (`tests/test_overfit.py` asserts this). The table
-# shows what is fitted least: on the way, at 3 and 5 s, the vehicle rows (the 40 m left
-# turns) are tens of times further off than the pedestrians and cyclists, at 5 s more than
-# at 8 s: the endpoint, which anchors the whole path, is learned first, the bend of the turn
-# later.
+# shows what is fitted least. On the way, at 3 and 5 s, the vehicle rows (the 40 m left
+# turns) are the furthest off, at 5 s more than at 8 s: the endpoint, which anchors the whole
+# path, is learned first, the bend of the turn later. And where a row's mAP is below 1 with
+# no miss, a mode near the truth exists but another one is ranked above it: the ranking is
+# learned after the regression (notebook 8).
+# Which rows are left short of 1 after 150 epochs changes with the last digits of the
+# arithmetic: a kernel that sums in another order trains another fit of the same quality.
 # None of this says anything about new scenes.
 #
 # In the picture, the modes that no example trained (probability 0.00) wander: only the

@@ -1,5 +1,6 @@
 """Encoder (Sec. III-B): polyline encoders, kNN, local attention, the whole encoder."""
 from dataclasses import replace
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -191,3 +192,37 @@ def test_polyline_encoder_fast_path_equals_its_reference(case):
         a = torch.zeros_like(b) if a is None else a
         b = torch.zeros_like(a) if b is None else b
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("case", ["padded", "all_padded", "k_at_least_n"])
+def test_local_attention_fast_path_equals_its_references(case):
+    """Scores picked from one product q·K equal the gathered-keys path and the dense
+    reference on the same neighbourhoods, in values and in gradients (fp32, 1e-5), whatever
+    the chunking: with padding, with a sample of padding only, and with k >= N."""
+    torch.manual_seed(3)
+    layer = LocalAttentionLayer(32, 4, 64, 0.0)
+    n = 30
+    x = torch.randn(3, n, 32, requires_grad=True)
+    pos = torch.rand(3, n, 3) * 30
+    mask = torch.ones(3, n, dtype=torch.bool)
+    mask[1, 21:] = False
+    if case == "all_padded":
+        mask[2] = False
+    pe = sine_encoding(pos[..., :2], 32)
+    index, valid = knn(pos, mask, 40 if case == "k_at_least_n" else 5)
+
+    def gathered(*args):
+        with mock.patch.object(LocalAttentionLayer, "_attend", LocalAttentionLayer._attend_gathered):
+            return layer(*args, chunk=7)
+
+    outputs = {"fast": layer(x, pe, index, valid, mask, chunk=7), "gathered": gathered(
+        x, pe, index, valid, mask), "dense": dense_attention(
+        layer, x, pe, mask, allowed_from_knn(index, valid, n))}
+    params = [x, *layer.parameters()]
+    grads = {name: torch.autograd.grad(out.square().sum(), params)
+             for name, out in outputs.items()}
+    for name in ("gathered", "dense"):
+        torch.testing.assert_close(outputs["fast"], outputs[name], atol=1e-5, rtol=1e-5)
+        for a, b in zip(grads["fast"], grads[name], strict=True):
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    assert (outputs["fast"][~mask] == 0).all()

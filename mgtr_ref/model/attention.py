@@ -38,12 +38,18 @@ def merge_heads(x: torch.Tensor) -> torch.Tensor:
     return x.transpose(1, 2).reshape(b, n, h * dh)
 
 
+def masked_softmax(scores: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Softmax of scores (..., Q, S) over the allowed keys (``valid`` broadcastable to it);
+    rows without an allowed key are all zero."""
+    scores = scores.masked_fill(~valid, float("-inf"))
+    return torch.softmax(scores, -1).nan_to_num(0.0)                         # empty rows -> 0
+
+
 def attention_weights(q: torch.Tensor, k: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Softmax weights over the allowed keys: q (..., Q, d_h), k (..., S, d_h), valid
     broadcastable to (..., Q, S) -> (..., Q, S); rows without an allowed key are all zero."""
     scores = q @ k.transpose(-1, -2) / math.sqrt(q.shape[-1])                 # (..., Q, S)
-    scores = scores.masked_fill(~valid, float("-inf"))
-    return torch.softmax(scores, -1).nan_to_num(0.0)                         # empty rows -> 0
+    return masked_softmax(scores, valid)
 
 
 def masked_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, valid: torch.Tensor,

@@ -51,6 +51,7 @@ import torch
 from torch import nn
 
 from mgtr_ref.model.attention import masked_attention, merge_heads, split_heads
+from mgtr_ref.model.dropout import Dropout
 from mgtr_ref.model.encoder import EncoderOutput
 from mgtr_ref.model.intention_goals import goal_type_index
 from mgtr_ref.model.local_attention import distances, smallest
@@ -123,7 +124,7 @@ class DecoderLayer(nn.Module):
         self.fuse = mlp([2 * d, ffn, d], final_activation=False)
         self.norms = nn.ModuleList(nn.LayerNorm(d) if i or not first else nn.Identity()
                                    for i in range(3))
-        self.drop = nn.Dropout(dropout)
+        self.drop = Dropout(dropout)
 
     def cross_attention(self, query, context, keys):
         """query (B, K, C); context (B, N, C) encoder tokens with their PE; keys (B, K, N)

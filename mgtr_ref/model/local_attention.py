@@ -6,9 +6,15 @@
 
 ``κ`` returns, for every token, its ``k`` nearest valid tokens (3-D distance between token
 positions, the token itself included), found once per scene (``knn``) and used by all layers.
-Each query attends only to its neighbours, so memory is O(N·k·C) instead of O(N²): keys and
-values are projected once per token, then gathered per neighbourhood. ``knn`` itself works
-on chunks of queries, so its distance matrix is O(chunk·N).
+Each query attends only to its neighbours. Keys and values are projected once per token; the
+values are then gathered per neighbourhood, O(N·k·C). The scores ``q·k`` are computed for a
+chunk of queries against all ``N`` keys by one matrix product and the ``k`` of ``κ`` picked
+from them: on CPU a product over a few hundred or thousand tokens is cheaper than gathering
+the keys (and multiplying one query by its ``k`` keys, a matrix-vector product per query),
+and its backward needs no scatter. The scores of a chunk take O(chunk·N) memory at once and
+are not kept for the backward pass. ``_attend_gathered`` gathers the keys too: the previous
+formulation, the same function, kept for tests and the benchmark. ``knn`` works on chunks of
+queries as well, so its distance matrix is O(chunk·N).
 
 Each layer is post-norm, as in MTR: ``x = LN(x + MHSA)``, ``x = LN(x + FFN(x))``. Padded tokens
 are never attended to and stay zero.
@@ -21,11 +27,14 @@ Deviations from the paper: MTR's k = 16 becomes the paper's k = 32; all else as 
 """
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from mgtr_ref.model.attention import (attention_weights, masked_attention, merge_heads,
-                                      split_heads)
+from mgtr_ref.model.attention import (attention_weights, masked_attention, masked_softmax,
+                                      merge_heads, split_heads)
+from mgtr_ref.model.dropout import Dropout
 
 
 def distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -91,10 +100,10 @@ class LocalAttentionLayer(nn.Module):
         self.h, self.dh = num_heads, d_model // num_heads
         self.q, self.k, self.v = (nn.Linear(d_model, d_model) for _ in range(3))
         self.o = nn.Linear(d_model, d_model)
-        self.ffn = nn.Sequential(nn.Linear(d_model, ffn_dim), nn.ReLU(), nn.Dropout(dropout),
+        self.ffn = nn.Sequential(nn.Linear(d_model, ffn_dim), nn.ReLU(), Dropout(dropout),
                                  nn.Linear(ffn_dim, d_model))
         self.norm1, self.norm2 = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
-        self.drop = nn.Dropout(dropout)
+        self.drop = Dropout(dropout)
 
     def _finish(self, x, attended, token_mask):
         x = self.norm1(x + self.drop(self.o(attended)))            # (B, N, C)
@@ -106,15 +115,31 @@ class LocalAttentionLayer(nn.Module):
         b, n, _ = x.shape
         return x.view(b, n, self.h, self.dh).transpose(1, 2).reshape(b * self.h * n, self.dh)
 
-    def _attend(self, q, k_rows, v_rows, index, valid, n: int):
-        """Queries (B, h, c, dh) over their gathered neighbours -> (B, c, C).
+    def _attend(self, q, k, v_rows, index, valid):
+        """Queries (B, h, c, dh) over their neighbours -> (B, c, C) (module docstring).
 
-        ``k_rows``, ``v_rows``: (B·h·N, dh) from ``_heads``; index, valid: (B, c, k)."""
-        b, c, k = index.shape
+        k: (B, h, N, dh) keys of all tokens; ``v_rows``: (B·h·N, dh) from ``_heads``;
+        index, valid: (B, c, k) neighbourhoods of the c queries."""
+        b, c, kn = index.shape
+        index = index[:, None].expand(-1, self.h, -1, -1)                      # (B, h, c, k)
+        scores = (q @ k.transpose(-1, -2)).gather(-1, index)                   # κ(q·K) (B,h,c,k)
+        weights = self.drop(masked_softmax(scores / math.sqrt(self.dh), valid[:, None]))
+        offset = torch.arange(b * self.h, device=index.device).view(b, self.h, 1, 1) * k.shape[2]
+        values = v_rows.index_select(0, (index + offset).reshape(-1))          # κ(V)
+        values = values.view(b, self.h, c, kn, self.dh)                        # (B, h, c, k, dh)
+        out = weights.to(values.dtype)[..., None, :] @ values                  # (B, h, c, 1, dh)
+        return merge_heads(out.squeeze(-2))                                    # (B, c, C)
+
+    def _attend_gathered(self, q, k, v_rows, index, valid):
+        """``_attend`` with the keys gathered per neighbourhood as well (the previous
+        formulation, the same function: a reference for tests and the benchmark)."""
+        b, c, kn = index.shape
+        n = k.shape[2]
+        k_rows = k.reshape(b * self.h * n, self.dh)                            # (B·h·N, dh)
         offset = torch.arange(b * self.h, device=index.device).view(b, self.h, 1, 1) * n
         rows = (index[:, None] + offset).reshape(-1)                          # (B·h·c·k,)
-        keys = k_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)    # κ(K)
-        values = v_rows.index_select(0, rows).view(b, self.h, c, k, self.dh)  # κ(V)
+        keys = k_rows.index_select(0, rows).view(b, self.h, c, kn, self.dh)   # κ(K)
+        values = v_rows.index_select(0, rows).view(b, self.h, c, kn, self.dh)  # κ(V)
         out = masked_attention(q[..., None, :], keys, values, valid[:, None, :, None, :],
                                self.drop)                                     # (B, h, c, 1, dh)
         return merge_heads(out.squeeze(-2))                                   # (B, c, C)
@@ -122,13 +147,14 @@ class LocalAttentionLayer(nn.Module):
     def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
         """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
 
-        Queries are processed ``chunk`` at a time, so that the gathered neighbourhoods take
-        O(chunk·k·C) memory at once."""
+        Queries are processed ``chunk`` at a time, so that their scores against all keys
+        (O(chunk·N·h)) and their gathered values (O(chunk·k·C)) bound the memory at once."""
         b, n, _ = x.shape
         q = split_heads(self.q(x + pe), self.h)                          # Q = F + PE(F)
-        k_rows, v_rows = self._heads(self.k(x + pe)), self._heads(self.v(x))  # K, V before κ
-        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k_rows, v_rows,
-                                           index[:, s: s + chunk], valid[:, s: s + chunk], n)
+        k = split_heads(self.k(x + pe), self.h)                          # K before κ (B,h,N,dh)
+        v_rows = self._heads(self.v(x))                                  # V before κ
+        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k, v_rows,
+                                           index[:, s: s + chunk], valid[:, s: s + chunk])
                               for s in range(0, n, chunk)], 1)      # (B, N, C)
         return self._finish(x, attended, token_mask)
 
@@ -143,10 +169,12 @@ class LocalAttentionLayer(nn.Module):
 
 
 def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
-    """(B, N, k) neighbourhoods -> (B, N, N) bool matrix of allowed (query, key) pairs."""
-    allowed = torch.zeros(index.shape[0], index.shape[1], n, dtype=torch.bool,
-                          device=index.device)
-    return allowed.scatter(2, index, valid)
+    """(B, N, k) neighbourhoods -> (B, N, N) bool matrix of allowed (query, key) pairs.
+
+    Counted, not overwritten: missing neighbours share index 0 with what may be a real one."""
+    count = torch.zeros(index.shape[0], index.shape[1], n, dtype=torch.int32,
+                        device=index.device)
+    return count.scatter_add_(2, index, valid.int()) > 0
 
 
 def dense_attention(layer: LocalAttentionLayer, x, pe, token_mask, allowed=None):
