@@ -110,18 +110,21 @@ print(inspect.getsource(dense_attention))
 # %% [markdown]
 # ## The local layer
 # The $N \times N$ mask wastes work: each row has only $k$ allowed keys. The local layer
-# projects keys and values once per token. For a chunk of queries it computes the scores
-# against all keys with one matrix product, **picks** each query's $k$ neighbours from them
-# (`gather`: that is $\kappa$), takes the masked softmax over those $k$, and **gathers** the
-# $k$ neighbours' values, so the kept memory is $O(N k C)$. (Gathering the keys as well and
-# multiplying each query by its own $k$ keys is the same function, `_attend_gathered`, but on a
-# CPU many tiny matrix-vector products cost more than one product over a few hundred tokens.)
+# projects keys and values once per token and computes the same function in one of two forms.
+# *Gathered*: each query's $k$ keys and values are gathered and attended to, memory $O(NkC)$.
+# *Spread*: for a chunk of queries, the scores against all keys come from one matrix product,
+# each query's $k$ neighbours are **picked** from them (`gather`: that is $\kappa$), the
+# masked softmax runs over those $k$ only, and the weights are spread back into a matrix that
+# is zero off the neighbourhoods and multiplied by the values. On a CPU two products over a
+# few hundred tokens cost less than many tiny matrix-vector products, so the layer takes the
+# spread form wherever it keeps no more memory than the gathered one ($N \le 2 k d_h$).
 # On the kNN mask it must equal the dense reference.
 
 # %%
 from mgtr_ref.model.positional_encoding import sine_encoding
 
 print(inspect.getsource(LocalAttentionLayer._attend))
+print(inspect.getsource(LocalAttentionLayer._attend_spread))
 layer = encoder.layers[0]
 pe = sine_encoding(positions[..., :2], tokens.shape[-1])
 with torch.no_grad():
@@ -178,9 +181,10 @@ print(f"untrained L1 future loss: {loss.item():.1f}")
 
 # %% [markdown]
 # ## Summary
-# * Each token attends to its $k$ nearest tokens: memory $O(NkC)$ instead of $O(N^2)$.
+# * Each token attends to its $k$ nearest tokens, $Nk$ weights instead of $N^2$; the layer
+#   computes them in the form that is cheaper and keeps no more memory ($O(NkC)$ at most).
 # * One masked softmax serves every attention; the local layer picks the $k$ neighbours'
-#   scores, gathers their values, and equals the dense masked reference on the same
+#   scores, weights their values, and equals the dense masked reference on the same
 #   neighbourhoods.
 # * Future state enhancement predicts all agents' futures, re-encodes them and fuses them into
 #   the agent tokens; its L1 loss supervises it.

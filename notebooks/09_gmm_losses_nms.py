@@ -163,14 +163,13 @@ for r in range(len(pred)):
 print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 
 # %% [markdown]
-# At 8 s every agent ends within a metre of the truth, the 40 m left turns and the cyclists
-# included: the model can fit what it sees (`tests/test_overfit.py` asserts this). The table
-# shows what is fitted least. On the way, at 3 and 5 s, the vehicle rows (the 40 m left
-# turns) are the furthest off, at 5 s more than at 8 s: the endpoint, which anchors the whole
-# path, is learned first, the bend of the turn later. And where a row's mAP is below 1 with
-# no miss, a mode near the truth exists but another one is ranked above it: the ranking is
-# learned after the regression (notebook 8).
-# Which rows are left short of 1 after 150 epochs changes with the last digits of the
+# At 8 s nearly every agent ends within a metre of the truth (the count is printed above), the
+# 40 m left turns and the cyclists included: the model can fit what it sees
+# (`tests/test_overfit.py` asserts at least 90 % of the agents, and every path longer than
+# 30 m). The table shows what is fitted least: the rows furthest from zero, and rows whose mAP
+# is below 1, where a mode near the truth exists but is outranked (with a miss, none was
+# near): the ranking is learned after the regression (notebook 8).
+# Which agents and rows are left short after 150 epochs changes with the last digits of the
 # arithmetic: a kernel that sums in another order trains another fit of the same quality.
 # None of this says anything about new scenes.
 #
@@ -200,8 +199,8 @@ plt.show()
 #   log-likelihood (checked against `torch.distributions`).
 # * Hard assignment trains one mode per example; the classifier learns which.
 # * Greedy endpoint NMS keeps 6 distinct trajectories, renormalised to probabilities.
-# * Scored with the metrics, the tiny model fits its 12 training agents (every minFDE under
-#   1 m); generalising to new scenes is a separate question.
+# * Scored with the metrics, the tiny model fits its 12 training agents (nearly every minFDE
+#   under 1 m); generalising to new scenes is a separate question.
 #
 # ## Exercises
 # 1. Train with `LossConfig(assignment="best_mode")`. How does the loss curve change?

@@ -195,10 +195,11 @@ def test_polyline_encoder_fast_path_equals_its_reference(case):
 
 
 @pytest.mark.parametrize("case", ["padded", "all_padded", "k_at_least_n"])
-def test_local_attention_fast_path_equals_its_references(case):
-    """Scores picked from one product q·K equal the gathered-keys path and the dense
-    reference on the same neighbourhoods, in values and in gradients (fp32, 1e-5), whatever
-    the chunking: with padding, with a sample of padding only, and with k >= N."""
+def test_both_forms_of_local_attention_equal_the_dense_reference(case):
+    """The spread and the gathered form equal the dense reference on the same
+    neighbourhoods, in values and in gradients (fp32, 1e-5; a gradient to 1e-5 of its largest
+    element, since a parameter's gradient sums thousands of terms), whatever the chunking:
+    with padding, with a sample of padding only, and with k >= N."""
     torch.manual_seed(3)
     layer = LocalAttentionLayer(32, 4, 64, 0.0)
     n = 30
@@ -211,18 +212,35 @@ def test_local_attention_fast_path_equals_its_references(case):
     pe = sine_encoding(pos[..., :2], 32)
     index, valid = knn(pos, mask, 40 if case == "k_at_least_n" else 5)
 
-    def gathered(*args):
-        with mock.patch.object(LocalAttentionLayer, "_attend", LocalAttentionLayer._attend_gathered):
-            return layer(*args, chunk=7)
+    def run(form):
+        with mock.patch.object(LocalAttentionLayer, "_attend", form):
+            return layer(x, pe, index, valid, mask, chunk=7)
 
-    outputs = {"fast": layer(x, pe, index, valid, mask, chunk=7), "gathered": gathered(
-        x, pe, index, valid, mask), "dense": dense_attention(
-        layer, x, pe, mask, allowed_from_knn(index, valid, n))}
+    outputs = {"spread": run(LocalAttentionLayer._attend_spread),
+               "gathered": run(LocalAttentionLayer._attend_gathered),
+               "dense": dense_attention(layer, x, pe, mask, allowed_from_knn(index, valid, n))}
     params = [x, *layer.parameters()]
-    grads = {name: torch.autograd.grad(out.square().sum(), params)
+    probe = torch.randn(3, n, 32)                               # a loss with O(1) gradients
+    grads = {name: torch.autograd.grad((out * probe).sum(), params)
              for name, out in outputs.items()}
-    for name in ("gathered", "dense"):
-        torch.testing.assert_close(outputs["fast"], outputs[name], atol=1e-5, rtol=1e-5)
-        for a, b in zip(grads["fast"], grads[name], strict=True):
-            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
-    assert (outputs["fast"][~mask] == 0).all()
+    for name in ("spread", "gathered"):
+        torch.testing.assert_close(outputs[name], outputs["dense"], atol=1e-5, rtol=1e-5)
+        for a, b in zip(grads[name], grads["dense"], strict=True):
+            torch.testing.assert_close(a, b, atol=1e-5 * max(1.0, b.abs().max().item()),
+                                       rtol=1e-5)
+        assert (outputs[name][~mask] == 0).all()
+
+
+def test_local_attention_takes_the_form_that_keeps_no_more_memory(monkeypatch):
+    """Spread (N·N·h kept) while N <= 2·k·d_h, gathered (N·k·C kept) beyond."""
+    layer = LocalAttentionLayer(32, 4, 64, 0.0)                              # d_h = 8
+    used = []
+    monkeypatch.setattr(LocalAttentionLayer, "_attend_spread",
+                        lambda self, *a: used.append("spread") or torch.zeros(1, 1, 32))
+    monkeypatch.setattr(LocalAttentionLayer, "_attend_gathered",
+                        lambda self, *a: used.append("gathered") or torch.zeros(1, 1, 32))
+    index = torch.zeros(1, 1, 4, dtype=torch.long)                           # k = 4
+    for n in (64, 65):                                                       # 2·k·d_h = 64
+        k = torch.zeros(1, 4, n, 8)
+        layer._attend(torch.zeros(1, 4, 1, 8), k, k, index, index > 0)
+    assert used == ["spread", "gathered"]

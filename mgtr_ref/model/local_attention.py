@@ -6,15 +6,22 @@
 
 ``κ`` returns, for every token, its ``k`` nearest valid tokens (3-D distance between token
 positions, the token itself included), found once per scene (``knn``) and used by all layers.
-Each query attends only to its neighbours. Keys and values are projected once per token; the
-values are then gathered per neighbourhood, O(N·k·C). The scores ``q·k`` are computed for a
-chunk of queries against all ``N`` keys by one matrix product and the ``k`` of ``κ`` picked
-from them: on CPU a product over a few hundred or thousand tokens is cheaper than gathering
-the keys (and multiplying one query by its ``k`` keys, a matrix-vector product per query),
-and its backward needs no scatter. The scores of a chunk take O(chunk·N) memory at once and
-are not kept for the backward pass. ``_attend_gathered`` gathers the keys too: the previous
-formulation, the same function, kept for tests and the benchmark. ``knn`` works on chunks of
-queries as well, so its distance matrix is O(chunk·N).
+Each query attends only to its neighbours. Keys and values are projected once per token, and
+one function is computed in one of two ways, chosen by size (``_attend``):
+
+* **spread** (``_attend_spread``): for a chunk of queries, the scores ``q·k`` against all
+  ``N`` keys come from one matrix product and the ``k`` of ``κ`` are picked from them; after
+  the softmax over those ``k``, the weights are spread back into a (chunk × N) matrix that is
+  zero off the neighbourhoods and multiplied by all values, ``Σ_κ w·v``. It keeps O(N·N·h)
+  for the backward pass.
+* **gathered** (``_attend_gathered``): each query's ``k`` keys and values are gathered and
+  attended to, a matrix-vector product per query; it keeps O(N·k·C).
+
+On CPU the two products of the spread form over a few hundred or thousand tokens cost less
+than the gathers, the many tiny products and the scatter-adds of their backward pass, so it
+is used wherever it keeps no more memory, ``N·h ≤ 2·k·C``, i.e. ``N ≤ 2·k·d_h`` (1,024 tokens
+for the ``laptop`` preset, 2,048 for ``paper``). ``knn`` works on chunks of queries, so its
+distance matrix is O(chunk·N).
 
 Each layer is post-norm, as in MTR: ``x = LN(x + MHSA)``, ``x = LN(x + FFN(x))``. Padded tokens
 are never attended to and stay zero.
@@ -115,27 +122,32 @@ class LocalAttentionLayer(nn.Module):
         b, n, _ = x.shape
         return x.view(b, n, self.h, self.dh).transpose(1, 2).reshape(b * self.h * n, self.dh)
 
-    def _attend(self, q, k, v_rows, index, valid):
-        """Queries (B, h, c, dh) over their neighbours -> (B, c, C) (module docstring).
+    def _attend(self, q, k, v, index, valid):
+        """Queries (B, h, c, dh) over their neighbours -> (B, c, C), in the form that is
+        cheaper and keeps no more memory (module docstring).
 
-        k: (B, h, N, dh) keys of all tokens; ``v_rows``: (B·h·N, dh) from ``_heads``;
-        index, valid: (B, c, k) neighbourhoods of the c queries."""
-        b, c, kn = index.shape
+        k, v: (B, h, N, dh) keys and values of all tokens; index, valid: (B, c, k)
+        neighbourhoods of the c queries."""
+        if k.shape[2] <= 2 * index.shape[-1] * self.dh:
+            return self._attend_spread(q, k, v, index, valid)
+        return self._attend_gathered(q, k, v, index, valid)
+
+    def _attend_spread(self, q, k, v, index, valid):
+        """``_attend`` from one product q·K: the k scores picked, their weights spread."""
         index = index[:, None].expand(-1, self.h, -1, -1)                      # (B, h, c, k)
         scores = (q @ k.transpose(-1, -2)).gather(-1, index)                   # κ(q·K) (B,h,c,k)
         weights = self.drop(masked_softmax(scores / math.sqrt(self.dh), valid[:, None]))
-        offset = torch.arange(b * self.h, device=index.device).view(b, self.h, 1, 1) * k.shape[2]
-        values = v_rows.index_select(0, (index + offset).reshape(-1))          # κ(V)
-        values = values.view(b, self.h, c, kn, self.dh)                        # (B, h, c, k, dh)
-        out = weights.to(values.dtype)[..., None, :] @ values                  # (B, h, c, 1, dh)
-        return merge_heads(out.squeeze(-2))                                    # (B, c, C)
+        spread = torch.zeros(q.shape[:3] + k.shape[2:3], dtype=v.dtype, device=v.device)
+        spread = spread.scatter_add(-1, index, weights.to(v.dtype))            # (B, h, c, N)
+        return merge_heads(spread @ v)                                         # Σ_κ w·V (B,c,C)
 
-    def _attend_gathered(self, q, k, v_rows, index, valid):
-        """``_attend`` with the keys gathered per neighbourhood as well (the previous
-        formulation, the same function: a reference for tests and the benchmark)."""
+    def _attend_gathered(self, q, k, v, index, valid):
+        """``_attend`` from each query's gathered keys and values, O(N·k·C) (and the
+        formulation before the spread one, the benchmark's reference)."""
         b, c, kn = index.shape
         n = k.shape[2]
         k_rows = k.reshape(b * self.h * n, self.dh)                            # (B·h·N, dh)
+        v_rows = v.reshape(b * self.h * n, self.dh)
         offset = torch.arange(b * self.h, device=index.device).view(b, self.h, 1, 1) * n
         rows = (index[:, None] + offset).reshape(-1)                          # (B·h·c·k,)
         keys = k_rows.index_select(0, rows).view(b, self.h, c, kn, self.dh)   # κ(K)
@@ -147,13 +159,13 @@ class LocalAttentionLayer(nn.Module):
     def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
         """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
 
-        Queries are processed ``chunk`` at a time, so that their scores against all keys
-        (O(chunk·N·h)) and their gathered values (O(chunk·k·C)) bound the memory at once."""
+        Queries are processed ``chunk`` at a time, so that the scores of one chunk bound the
+        memory that is not kept for the backward pass."""
         b, n, _ = x.shape
         q = split_heads(self.q(x + pe), self.h)                          # Q = F + PE(F)
         k = split_heads(self.k(x + pe), self.h)                          # K before κ (B,h,N,dh)
-        v_rows = self._heads(self.v(x))                                  # V before κ
-        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k, v_rows,
+        v = split_heads(self.v(x), self.h)                               # V before κ
+        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k, v,
                                            index[:, s: s + chunk], valid[:, s: s + chunk])
                               for s in range(0, n, chunk)], 1)      # (B, N, C)
         return self._finish(x, attended, token_mask)
