@@ -6,12 +6,15 @@
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
                    [--checkpoint-every N] [--cache DIR] [--workers N]
     mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
+    mgtr-ref plot-run RUN_DIR --out curves.png               loss and validation curves
 
 ``train`` writes into RUN_DIR: ``last.pt`` (after every epoch, and every ``--checkpoint-every``
 steps: what ``--resume`` continues from), ``best.pt`` (the epoch of the highest average mAP on
 ``--val``), ``metrics.jsonl`` (one JSON line per epoch and per intermediate checkpoint: epochs
 and steps done, learning rate, mean loss terms, samples/s, and the validation metrics) and
-``cache/`` (the content-keyed sample cache, unless ``--cache`` names a shared one). It refuses
+``tensorboard/`` (the same numbers as TensorBoard event files: ``tensorboard --logdir
+RUN_DIR``) and ``cache/`` (the content-keyed sample cache, unless ``--cache`` names a shared
+one). It refuses
 a RUN_DIR that already holds a run unless ``--resume`` (continue it) or ``--overwrite``
 (start again; the cache is kept, as its entries are keyed by content).
 
@@ -172,8 +175,21 @@ def _predict(args) -> None:
         print(f"wrote {len(scenarios)} picture(s) to {args.png}")
 
 
+def _plot_run(args) -> None:
+    from mgtr_ref.run_log import plot_run, read_metrics
+
+    check_output_file("--out", args.out)
+    refuse_overwriting_inputs({"--out": args.out},
+                              {"RUN_DIR": [Path(args.run_dir) / "metrics.jsonl"]})
+    records = read_metrics(args.run_dir)
+    plot_run(records, args.out, title=str(args.run_dir))
+    last = records[-1]
+    print(f"wrote {args.out}: {len(records)} record(s), epoch {last['epoch']}, "
+          f"step {last['step']}")
+
+
 def add_commands(sub) -> None:
-    """Register ``goals``, ``describe``, ``train`` and ``predict``."""
+    """Register ``goals``, ``describe``, ``train``, ``predict`` and ``plot-run``."""
     from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS
 
     goals = sub.add_parser("goals", help="K-means intention goals from a training split")
@@ -222,3 +238,7 @@ def add_commands(sub) -> None:
     pred.add_argument("--precision", choices=PRECISIONS, default="auto",
                       help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred.set_defaults(run=_predict)
+    plot = sub.add_parser("plot-run", help="draw a training run's loss and validation curves")
+    plot.add_argument("run_dir", metavar="RUN_DIR", help="run directory of 'mgtr-ref train'")
+    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.set_defaults(run=_plot_run)

@@ -21,7 +21,9 @@
 6. **Log** one JSON line per epoch and per intermediate checkpoint to ``metrics.jsonl``:
    ``kind`` ("epoch" or "train"), ``epoch`` (done), ``step`` (done), ``lr``, ``loss`` (mean
    of each term over the epoch's samples so far), ``samples_per_s`` and, per epoch with
-   validation, ``val`` (``minADE`` ... ``SoftmAP`` averages and ``by_type_and_horizon``).
+   validation, ``val`` (``minADE`` ... ``SoftmAP`` averages and ``by_type_and_horizon``);
+   the same numbers go to TensorBoard event files in ``out_dir/tensorboard``
+   (``mgtr_ref.run_log``).
 
 ``predict_scenarios`` and ``predict_samples`` run a model and return the
 project's ``Predictions``.
@@ -34,6 +36,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import shutil
 import time
 import warnings
 from pathlib import Path
@@ -51,10 +54,12 @@ from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
 from mgtr_ref.predictions import Predictions
+from mgtr_ref.run_log import TensorBoardLog
 from mgtr_ref.runtime import autocast, resolve_precision
 from mgtr_ref.utils import atomic_file, seed_everything
 
 RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl")  # what a fresh run replaces
+RUN_DIRS = ("tensorboard",)                         # and these folders, with their files
 
 
 def read_all(files: Iterable) -> list:
@@ -226,12 +231,22 @@ class _Run:
         else:
             for name in RUN_FILES:
                 (self.out / name).unlink(missing_ok=True)
+            for name in RUN_DIRS:
+                shutil.rmtree(self.out / name, ignore_errors=True)
+        # Events after the checkpoint are purged, as _resume truncates metrics.jsonl.
+        self.board = TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
 
     def say(self, line: str) -> None:
         if self.progress:
             tqdm.write(line)
 
     def run(self) -> MGTR:
+        try:
+            return self._epochs()
+        finally:
+            self.board.close()
+
+    def _epochs(self) -> MGTR:
         cfg = self.config
         collate_fn = functools.partial(collate, config=cfg.inputs)
         while self.epoch < self.epochs:
@@ -306,8 +321,10 @@ class _Run:
         return out
 
     def _log(self, record: dict) -> None:
+        """One record to metrics.jsonl and to TensorBoard (``mgtr_ref.run_log``)."""
         with open(self.out / "metrics.jsonl", "a") as fh:
             fh.write(json.dumps(record, allow_nan=False, default=_json_number) + "\n")
+        self.board.record(record)
 
     def _save(self, path: Path, optimiser: bool = True) -> None:
         extra = {"best_mAP": self.best, "step": self.step, "step_in_epoch": self.step_in_epoch,

@@ -376,7 +376,15 @@ def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):
     assert model.history and model.history[-1]["epoch"] >= 1
     visible = [p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith(".")]
     for path in visible:                                               # no torn visible file
-        assert path.suffix in (".pt", ".npz", ".jsonl"), path
+        if path.parent.name == "tensorboard":   # append-only, as metrics.jsonl: still readable
+            assert path.name.startswith("events.out.tfevents."), path
+        else:
+            assert path.suffix in (".pt", ".npz", ".jsonl"), path
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    assert events.Scalars("train/loss/total")[0].step >= 1
     lines = (run_dir / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(line)["epoch"] for line in lines[:1]] == [1]    # one line an epoch
 

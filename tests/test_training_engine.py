@@ -152,3 +152,59 @@ def test_run_directories_are_never_clobbered(tmp_path, capsys):
     empty = tmp_path / "fresh"
     assert main([*args[:6], str(empty), "--resume"]) == 2
     assert "last.pt does not exist" in capsys.readouterr().err
+
+
+def _scalars(run_dir, tag):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    return [(e.step, e.value) for e in events.Scalars(tag)]
+
+
+def test_tensorboard_holds_the_logged_numbers_and_a_resume_purges_later_events(
+        tmp_path, monkeypatch):
+    """Every metrics.jsonl record is in the event files at its step; events written after
+    the checkpoint a run resumes from are dropped, as the log's later lines are."""
+    from mgtr_ref.run_log import TensorBoardLog
+
+    run = tmp_path / "run"
+    _kill_after(monkeypatch, 2)                               # in epoch 1, after 2 of 3 steps
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(), [SAMPLES], run, epochs=2, progress=False, val_files=[SAMPLES],
+              val_scenes=1, checkpoint_every=2)
+    monkeypatch.undo()
+    stale = TensorBoardLog(run)                   # as if logged after the step-2 checkpoint
+    stale.record({"step": 3, "lr": 1.0, "samples_per_s": 1.0, "loss": {"total": -1.0}})
+    stale.close()
+    train(tiny(), [SAMPLES], run, epochs=2, progress=False, val_files=[SAMPLES],
+          val_scenes=1, checkpoint_every=2, resume=True)
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [x["step"] for x in lines] == [2, 3, 4, 6]
+    logged = _scalars(run, "train/loss/total")
+    assert [s for s, _ in logged] == [2, 3, 4, 6]
+    np.testing.assert_allclose([v for _, v in logged], [x["loss"]["total"] for x in lines],
+                               rtol=1e-6)
+    epochs = [x for x in lines if x["kind"] == "epoch"]
+    np.testing.assert_allclose([v for _, v in _scalars(run, "val/mAP")],
+                               [x["val"]["mAP"] for x in epochs], rtol=1e-6)
+    assert [s for s, _ in _scalars(run, "val/minFDE/TYPE_VEHICLE_15")] == [3, 6]
+
+
+def test_plot_run_draws_the_curves_and_names_a_bad_log(tmp_path, capsys):
+    run = tmp_path / "run"
+    train(tiny(), [SAMPLES], run, epochs=2, progress=False, val_files=[SAMPLES], val_scenes=1)
+    png = tmp_path / "curves.png"
+    assert main(["plot-run", str(run), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "2 record(s), epoch 2, step 6" in capsys.readouterr().out
+    log = run / "metrics.jsonl"
+    good = log.read_text()
+    log.write_text(good + '{"kind": "train", "ste')            # torn by a kill: left out
+    assert main(["plot-run", str(run), "--out", str(png)]) == 0
+    log.write_text(good.replace("\n", "\n{}\n", 1))            # a record without its fields
+    assert main(["plot-run", str(run), "--out", str(png)]) == 2
+    err = capsys.readouterr().err
+    assert "metrics.jsonl, line 2: not a training record" in err
+    assert main(["plot-run", str(tmp_path / "nothing"), "--out", str(png)]) == 2
+    assert "metrics.jsonl: no such file" in capsys.readouterr().err
