@@ -91,9 +91,9 @@ def plot_run(records: list[dict], out, title: str = "") -> None:
     fig, (loss_ax, val_ax) = plt.subplots(1, 2, figsize=(11, 4))
     terms = sorted({t for r in records for t in r["loss"]}, key=lambda t: (t != "total", t))
     for term in terms:
-        points = [(r["step"], r["loss"][term]) for r in records if term in r["loss"]]
-        loss_ax.plot(*zip(*points), marker="o", ms=3, lw=2.2 if term == "total" else 1.2,
-                     label=term)
+        having = [r for r in records if term in r["loss"]]
+        loss_ax.plot([r["step"] for r in having], [r["loss"][term] for r in having],
+                     marker="o", ms=3, lw=2.2 if term == "total" else 1.2, label=term)
     loss_ax.set(xlabel="step", ylabel="mean loss over the epoch so far", yscale="symlog",
                 title="training loss by term")
     loss_ax.legend(fontsize=8)
