@@ -3,6 +3,7 @@
     mgtr-ref goals --data FILE [FILE ...] --k 64 --out goals.npz     K-means intention goals
     mgtr-ref describe --preset paper|laptop|tiny [--ablation ROW] [--json]
     mgtr-ref train --preset tiny --data FILE|DIR|GLOB ... --out RUN_DIR [--epochs N]
+                   [--batch-size N] [--device cuda]
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
                    [--checkpoint-every N] [--cache DIR] [--workers N]
     mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
@@ -25,12 +26,17 @@ a RUN_DIR that already holds a run unless ``--resume`` (continue it) or ``--over
 world frame, ``score`` (P, 6) probabilities summing to 1), and with ``--png`` one picture per
 scenario.
 
+Under ``torchrun --nproc_per_node=N -m mgtr_ref.cli train ...`` the N processes train one run
+together (``mgtr_ref.distributed``): ``--batch-size`` is then the batch of a step over all N.
+
 Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +61,8 @@ def _config(args):
     from mgtr_ref.model.mgtr import PRESETS, ablation
 
     config = PRESETS[args.preset]()
+    if getattr(args, "batch_size", None):
+        config = replace(config, train=replace(config.train, batch_size=args.batch_size))
     return ablation(config, args.ablation) if getattr(args, "ablation", None) else config
 
 
@@ -134,8 +142,9 @@ def _train(args) -> None:
     last = model.history[-1]
     best = f"; best.pt: val mAP {max(h['val_mAP'] for h in model.history):.4f}" \
         if "val_mAP" in last else ""
-    print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
-          f"{last['samples_per_s']:.1f} samples/s; wrote {out / 'last.pt'}{best}")
+    if os.environ.get("RANK", "0") == "0":   # under torchrun: the writing process only
+            print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
+              f"{last['samples_per_s']:.1f} samples/s; wrote {out / 'last.pt'}{best}")
 
 
 def _predict(args) -> None:
@@ -211,6 +220,9 @@ def add_commands(sub) -> None:
             p.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
             p.add_argument("--out", required=True, help="run directory")
             p.add_argument("--epochs", type=positive_int, help="override the preset's epochs")
+            p.add_argument("--batch-size", type=positive_int, metavar="N",
+                           help="override the preset's batch: agent samples per step, over "
+                           "all processes under torchrun")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
             p.add_argument("--device", default="cpu", help="cpu or cuda")
             p.add_argument("--precision", choices=PRECISIONS, default="auto",

@@ -37,10 +37,10 @@ def available_cores() -> int:
 
 
 def configure_threads(threads: int | None = None) -> int:
-    """Set torch's intra-op threads (default: the available cores); warn if the cores are busy.
-
-    Returns the number of threads set."""
-    n = threads or available_cores()
+    """Set torch's intra-op threads (default: the available cores, shared out among the
+    processes torchrun starts on this machine, ``LOCAL_WORLD_SIZE``); warn if the cores are
+    busy. Returns the number of threads set."""
+    n = threads or max(1, available_cores() // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
     torch.set_num_threads(n)
     try:
         load = os.getloadavg()[0]

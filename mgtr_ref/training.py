@@ -47,6 +47,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
+from mgtr_ref.distributed import Group
 from mgtr_ref.inputs.sample import AgentSample, SampleCache, collate, scene_samples
 from mgtr_ref.io import iter_scenarios
 from mgtr_ref.metrics.config import METRICS
@@ -145,12 +146,13 @@ def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "prep
     return entries, endpoints, kept
 
 
-def _goals_from(config: MGTRConfig, endpoints) -> np.ndarray:
+def _goals_from(config: MGTRConfig, endpoints, say=tqdm.write) -> np.ndarray:
+    """K-means goals of the training endpoints; ``say`` tells what was filled in."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         goals = compute_goals(endpoints, config.decoder.num_goals, config.train.seed)
     for w in caught:
-        tqdm.write(f"goals: {w.message}")
+        say(f"goals: {w.message}")
     return goals
 
 
@@ -188,13 +190,27 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
         torch.use_deterministic_algorithms(previous)
 
 
+class _LossOf(torch.nn.Module):
+    """``model.loss`` as a module's forward, so that DistributedDataParallel can wrap it."""
+
+    def __init__(self, model: MGTR):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch) -> dict[str, torch.Tensor]:
+        return self.model.loss(batch)
+
+
 class _Run:
     """One training run: its data, model, optimiser, logs and checkpoints."""
 
     def __init__(self, config, data_files, out_dir, goals, device, epochs, progress,
                  precision, val_files, val_scenes, resume, checkpoint_every, cache_dir,
                  workers):
-        self.config, self.device, self.progress = config, device, progress
+        self.group = Group.from_environment(device)       # torchrun's processes, or one
+        if self.group.world > 1 and torch.device(device).type == "cuda":
+            device = f"cuda:{torch.cuda.current_device()}"
+        self.config, self.device, self.progress = config, device, progress and self.group.main
         self.chosen = resolve_precision(precision, device)
         self.say(f"precision: {self.chosen.name} ({self.chosen.reason})")
         self.out = Path(out_dir)
@@ -203,23 +219,33 @@ class _Run:
         self.checkpoint_every, self.workers = checkpoint_every, workers
         cache = SampleCache(Path(cache_dir) if cache_dir else self.out / "cache",
                             config.inputs)
-        entries, endpoints, _ = prepare(data_files, cache, progress)
+        if not self.group.main:
+            self.group.barrier()                         # rank 0 fills the cache first
+        entries, endpoints, _ = prepare(data_files, cache, self.progress)
         self.data = SampleDataset(entries)
         if not len(self.data):
             raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
         self.say(f"data: {len(entries)} scene(s), {len(self.data)} agent(s) to predict")
         self.val = None
         if val_files:
-            val_entries, _, val_scenarios = prepare(val_files, cache, progress, "validation",
-                                                    val_scenes, keep=True)
+            val_entries, _, val_scenarios = prepare(val_files, cache, self.progress,
+                                                    "validation", val_scenes, keep=True)
             val_data = SampleDataset(val_entries)      # read once: --val-scenes bounds it
             self.val = ([val_data[j] for j in range(len(val_data))], val_scenarios)
             self.say(f"validation: {len(val_scenarios)} scene(s), {len(self.val[0])} agent(s)")
+        if self.group.main:
+            self.group.barrier()
         # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
         # draws from torch's generator) and a warm one give the same weights.
         seed_everything(config.train.seed)
-        self.model = MGTR(config, _goals_from(config, endpoints) if goals is None
-                          else goals).to(device)
+        goals = (_goals_from(config, endpoints, self.say if self.group.world > 1 else
+                             tqdm.write) if goals is None else goals)
+        self.model = MGTR(config, goals).to(device)
+        self.loss_of = _LossOf(self.model)
+        if self.group.world > 1:
+            self.say(f"data parallel: {self.group.world} processes")
+            self.loss_of = torch.nn.parallel.DistributedDataParallel(self.loss_of)
+            torch.manual_seed(config.train.seed + self.group.rank)   # dropout differs by rank
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=config.train.learning_rate,
                                      weight_decay=config.train.weight_decay)
         self.history: list[dict] = []
@@ -228,13 +254,14 @@ class _Run:
         self.count = 0                                  # samples, this epoch
         if resume:
             self._resume()
-        else:
+        elif self.group.main:
             for name in RUN_FILES:
                 (self.out / name).unlink(missing_ok=True)
             for name in RUN_DIRS:
                 shutil.rmtree(self.out / name, ignore_errors=True)
         # Events after the checkpoint are purged, as _resume truncates metrics.jsonl.
-        self.board = TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
+        self.board = (TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
+                      if self.group.main else None)
 
     def say(self, line: str) -> None:
         if self.progress:
@@ -244,7 +271,8 @@ class _Run:
         try:
             return self._epochs()
         finally:
-            self.board.close()
+            if self.board is not None:
+                self.board.close()
 
     def _epochs(self) -> MGTR:
         cfg = self.config
@@ -252,8 +280,11 @@ class _Run:
         while self.epoch < self.epochs:
             for group in self.opt.param_groups:
                 group["lr"] = learning_rate(cfg, self.epoch)
-            batches = epoch_batches(cfg, len(self.data), self.epoch)
-            loader = DataLoader(self.data, batch_sampler=batches[self.step_in_epoch:],
+            batches = [b for b in epoch_batches(cfg, len(self.data), self.epoch)
+                       if len(b) >= self.group.world]   # each process needs a sample
+            weights = [self.group.local_weight(b) for b in batches]
+            loader = DataLoader(self.data, batch_sampler=[self.group.shard(b) for b in
+                                                          batches[self.step_in_epoch:]],
                                 collate_fn=collate_fn, num_workers=self.workers,
                                 pin_memory=torch.device(self.device).type == "cuda")
             self.model.train()
@@ -262,20 +293,22 @@ class _Run:
                        total=len(batches))
             start, done = time.perf_counter(), self.count   # sums and count: of this epoch
             for batch in bar:
-                terms = self._step(batch.to(self.device, non_blocking=True))
+                terms = self._step(batch.to(self.device, non_blocking=True),
+                                   weights[self.step_in_epoch])
                 n = len(batch.scenario_id)
                 for key, value in terms.items():
                     self.sums[key] = self.sums.get(key, 0.0) + value * n
                 self.count += n
                 self.step_in_epoch += 1
                 self.step += 1
-                rate = (self.count - done) / (time.perf_counter() - start)
+                rate = (self.count - done) * self.group.world / (time.perf_counter() - start)
                 bar.set_postfix(loss=f"{terms['total']:.1f}", samples_per_s=f"{rate:.1f}")
                 if (self.checkpoint_every and self.step % self.checkpoint_every == 0
                         and self.step_in_epoch < len(batches)):
                     self._log({"kind": "train", **self._train_record(rate)})
                     self._save(self.out / "last.pt")
-            record = self._train_record((self.count - done) / (time.perf_counter() - start))
+            record = self._train_record((self.count - done) * self.group.world
+                                        / (time.perf_counter() - start))
             self.epoch, self.step_in_epoch, self.sums, self.count = self.epoch + 1, 0, {}, 0
             record["epoch"] = self.epoch
             if self.val is not None:
@@ -292,48 +325,67 @@ class _Run:
         self.model.history = self.history
         return self.model.eval()
 
-    def _step(self, batch) -> dict[str, float]:
+    def _step(self, batch, weight: float = 1.0) -> dict[str, float]:
+        """One optimiser step; ``weight``: this process's share of the batch
+        (``mgtr_ref.distributed``; 1 in a single process)."""
         with autocast(self.chosen, self.device):
-            loss = self.model.loss(batch)
+            loss = self.loss_of(batch)
         self.opt.zero_grad()
-        loss["total"].backward()
+        (loss["total"] * weight if weight != 1.0 else loss["total"]).backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.train.grad_clip)
         self.opt.step()
         return {key: float(value.detach()) for key, value in loss.items()}
 
     def _train_record(self, rate) -> dict:
-        """Epochs done, steps done, learning rate, this epoch's mean loss terms, samples/s."""
+        """Epochs done, steps done, learning rate, this epoch's mean loss terms (over all
+        processes), samples/s."""
+        sums = self.group.sum({**self.sums, " count": float(self.count)})
+        count = max(sums.pop(" count"), 1.0)
         return {"epoch": self.epoch, "step": self.step,
                 "lr": self.opt.param_groups[0]["lr"],
-                "loss": {key: value / max(self.count, 1) for key, value in self.sums.items()},
+                "loss": {key: value / count for key, value in sums.items()},
                 "samples_per_s": rate}
 
     def _validate(self) -> dict:
         """Official metrics of the model on the validation scenes: averages and the
         per-type, per-horizon table (``{metric: {"TYPE_VEHICLE_5": value, ...}}``)."""
         samples, scenarios = self.val
-        predictions = predict_samples(self.model, samples, self.config.train.batch_size)
-        metrics = evaluate_predictions(scenarios, predictions)
-        out = {name: metrics.average(name) for name in METRICS}
-        out["by_type_and_horizon"] = metrics.official_dict()
-        self.say(f"epoch {self.epoch} validation: " +
-                 ", ".join(f"{name} {out[name]:.4f}" for name in METRICS))
-        return out
+        mine = np.array_split(np.arange(len(samples)), self.group.world)[self.group.rank]
+        parts = self.group.gather(predict_samples(self.model, [samples[i] for i in mine],
+                                                  self.config.train.batch_size))
+        out = None
+        if self.group.main:                              # scored once, over every part
+            metrics = evaluate_predictions(scenarios, concatenate_predictions(parts))
+            out = {name: metrics.average(name) for name in METRICS}
+            out["by_type_and_horizon"] = metrics.official_dict()
+            self.say(f"epoch {self.epoch} validation: " +
+                     ", ".join(f"{name} {out[name]:.4f}" for name in METRICS))
+        return self.group.broadcast(out)
 
     def _log(self, record: dict) -> None:
-        """One record to metrics.jsonl and to TensorBoard (``mgtr_ref.run_log``)."""
+        """One record to metrics.jsonl and to TensorBoard (``mgtr_ref.run_log``), by rank 0."""
+        if not self.group.main:
+            return
         with open(self.out / "metrics.jsonl", "a") as fh:
             fh.write(json.dumps(record, allow_nan=False, default=_json_number) + "\n")
         self.board.record(record)
 
     def _save(self, path: Path, optimiser: bool = True) -> None:
+        """Rank 0 writes; the loss sums and every rank's random state are gathered first."""
+        sums = self.group.sum({**self.sums, " count": float(self.count)})
+        count = int(sums.pop(" count"))
         extra = {"best_mAP": self.best, "step": self.step, "step_in_epoch": self.step_in_epoch,
-                 "epoch_sums": dict(self.sums), "epoch_count": self.count}
+                 "epoch_sums": sums, "epoch_count": count}
         if optimiser:
-            extra.update(optimizer=self.opt.state_dict(), rng_torch=torch.get_rng_state(),
+            states = self.group.gather(torch.get_rng_state())
+            extra.update(optimizer=self.opt.state_dict(), rng_torch=states[0],
                          rng_cuda=(torch.cuda.get_rng_state_all()
                                    if torch.cuda.is_available() else []))
-        save_checkpoint(path, self.model, self.history, self.epoch, self.epochs, extra)
+            if self.group.world > 1:
+                extra["rng_torch_ranks"] = states
+        if self.group.main:
+            save_checkpoint(path, self.model, self.history, self.epoch, self.epochs, extra)
+        self.group.barrier()                             # written before anyone goes on
 
     def _resume(self) -> None:
         path = self.out / "last.pt"
@@ -344,7 +396,11 @@ class _Run:
             self.model.load_state_dict(state["state_dict"])
             self.model.decoder.goals.copy_(state["goals"].to(self.device))
             self.opt.load_state_dict(state["optimizer"])
-            torch.set_rng_state(state["rng_torch"])
+            states = state.get("rng_torch_ranks", [state["rng_torch"]])
+            if len(states) != self.group.world:
+                raise ValueError(f"written by {len(states)} process(es), resumed with "
+                                 f"{self.group.world}")
+            torch.set_rng_state(states[self.group.rank])
             if state["rng_cuda"] and torch.cuda.is_available():
                 torch.cuda.set_rng_state_all(state["rng_cuda"])
         except (KeyError, RuntimeError, ValueError, OSError) as exc:
@@ -356,7 +412,10 @@ class _Run:
         self.step, self.step_in_epoch = int(state["step"]), int(state["step_in_epoch"])
         self.best = float(state["best_mAP"])
         self.sums, self.count = dict(state["epoch_sums"]), int(state["epoch_count"])
-        self._truncate_log()
+        if not self.group.main:                          # the saved sums are all ranks'
+            self.sums, self.count = {key: 0.0 for key in self.sums}, 0
+        if self.group.main:
+            self._truncate_log()
         self.say(f"resumed {path}: epoch {self.epoch}, step {self.step}")
 
     def _truncate_log(self) -> None:
@@ -385,8 +444,9 @@ def _json_number(value):
 
 
 def predict_samples(model: MGTR, samples, batch_size: int = 16,
-                    precision: str = "fp32") -> Predictions:
-    """``predict_scenarios`` on samples already made (for instance from the cache)."""
+                    precision: str = "fp32") -> Predictions | None:
+    """``predict_scenarios`` on samples already made (for instance from the cache); None
+    for no samples."""
     cfg = model.config.inputs
     device = next(model.parameters()).device
     chosen = resolve_precision(precision, device)
@@ -394,8 +454,16 @@ def predict_samples(model: MGTR, samples, batch_size: int = 16,
     model.eval()
     with autocast(chosen, device):
         parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
-                 for i in range(0, len(samples), batch_size)]
+                 for i in range(0, len(samples), batch_size)]    # none for no samples
     model.train(was_training)
+    return concatenate_predictions(parts)
+
+
+def concatenate_predictions(parts: list[Predictions | None]) -> Predictions | None:
+    """The rows of ``parts`` in order (``None`` parts, and an all-``None`` list, skipped)."""
+    parts = [p for p in parts if p is not None]
+    if not parts:
+        return None
     return Predictions(np.concatenate([p.scenario_id for p in parts]),
                        np.concatenate([p.track_id for p in parts]),
                        np.concatenate([p.trajectory for p in parts]),

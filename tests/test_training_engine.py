@@ -29,11 +29,11 @@ def _kill_after(monkeypatch, steps: int) -> None:
     """The next run is interrupted (as by Ctrl-C) when it starts step ``steps + 1``."""
     real_step, done = _Run._step, []
 
-    def step(self, batch):
+    def step(self, batch, weight=1.0):
         if len(done) == steps:
             raise KeyboardInterrupt
         done.append(1)
-        return real_step(self, batch)
+        return real_step(self, batch, weight)
 
     monkeypatch.setattr(_Run, "_step", step)
 
@@ -208,3 +208,12 @@ def test_plot_run_draws_the_curves_and_names_a_bad_log(tmp_path, capsys):
     assert "metrics.jsonl, line 2: not a training record" in err
     assert main(["plot-run", str(tmp_path / "nothing"), "--out", str(png)]) == 2
     assert "metrics.jsonl: no such file" in capsys.readouterr().err
+
+
+def test_batch_size_flag_overrides_the_preset(tmp_path):
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--data", SAMPLES, "--out", str(run),
+                 "--epochs", "1", "--batch-size", "5"]) == 0
+    state = torch.load(run / "last.pt", weights_only=True)
+    assert state["config"]["train"]["batch_size"] == 5
+    assert state["step"] == 3                                           # 12 samples: 5, 5, 2
