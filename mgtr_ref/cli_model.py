@@ -7,6 +7,7 @@
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
                    [--checkpoint-every N] [--cache DIR] [--workers N]
     mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
+    mgtr-ref preprocess --preset P [--ablation ROW ...|all] --data ... --cache DIR [--workers N]
     mgtr-ref plot-run RUN_DIR --out curves.png               loss and validation curves
 
 ``train`` writes into RUN_DIR: ``last.pt`` (after every epoch, and every ``--checkpoint-every``
@@ -184,6 +185,25 @@ def _predict(args) -> None:
         print(f"wrote {len(scenarios)} picture(s) to {args.png}")
 
 
+def _preprocess(args) -> None:
+    from mgtr_ref.inputs.sample import SampleCache
+    from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS, ablation
+    from mgtr_ref.training import prepare
+
+    args.data = _data_files(args.data)
+    rows = ABLATION_ROWS if "all" in (args.ablation or []) else (args.ablation or [None])
+    for row in rows:
+        config = PRESETS[args.preset]()
+        config = ablation(config, row) if row else config
+        cache = SampleCache(args.cache, config.inputs)
+        entries, _, _ = prepare(args.data, cache, progress=True, desc=row or args.preset,
+                                workers=args.workers)
+        size = sum(f.stat().st_size for f in cache.directory.iterdir() if f.is_file())
+        print(f"{row or args.preset}: {len(entries)} scene(s), "
+              f"{sum(n for _, n in entries)} sample(s); {cache.directory} holds "
+              f"{size / 1e6:.1f} MB")
+
+
 def _plot_run(args) -> None:
     from mgtr_ref.run_log import plot_run, read_metrics
 
@@ -198,7 +218,8 @@ def _plot_run(args) -> None:
 
 
 def add_commands(sub) -> None:
-    """Register ``goals``, ``describe``, ``train``, ``predict`` and ``plot-run``."""
+    """Register ``goals``, ``describe``, ``train``, ``predict``, ``preprocess`` and
+    ``plot-run``."""
     from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS
 
     goals = sub.add_parser("goals", help="K-means intention goals from a training split")
@@ -240,7 +261,8 @@ def add_commands(sub) -> None:
                            help="also write last.pt every N steps")
             p.add_argument("--cache", help="sample cache directory (default RUN_DIR/cache)")
             p.add_argument("--workers", type=nonnegative_int, default=0,
-                           help="DataLoader worker processes (default 0: in the main one)")
+                           help="worker processes for preprocessing and the DataLoader "
+                           "(default 0: in the main one)")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
     pred.add_argument("--checkpoint", required=True)
     pred.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
@@ -250,6 +272,15 @@ def add_commands(sub) -> None:
     pred.add_argument("--precision", choices=PRECISIONS, default="auto",
                       help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred.set_defaults(run=_predict)
+    pre = sub.add_parser("preprocess", help="fill the sample cache that train reads")
+    pre.add_argument("--preset", choices=sorted(PRESETS), default="tiny")
+    pre.add_argument("--ablation", nargs="+", choices=(*ABLATION_ROWS, "all"),
+                     help="rows of Table III to prepare (all: the four)")
+    pre.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
+    pre.add_argument("--cache", required=True, help="cache directory (train --cache DIR)")
+    pre.add_argument("--workers", type=nonnegative_int, default=0,
+                     help="worker processes (default 0: in this one)")
+    pre.set_defaults(run=_preprocess)
     plot = sub.add_parser("plot-run", help="draw a training run's loss and validation curves")
     plot.add_argument("run_dir", metavar="RUN_DIR", help="run directory of 'mgtr-ref train'")
     plot.add_argument("--out", required=True, help="PNG file to write")

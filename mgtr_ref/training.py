@@ -3,8 +3,9 @@
 ``train(config, data_files, out_dir)``:
 
 1. **Preprocess** (``prepare``): streams the scenarios of ``data_files`` once, one at a time,
-   into the content-keyed ``SampleCache`` (``out_dir/cache`` or ``cache_dir``), collecting the
-   endpoints for the intention goals on the way (K-means, when no goals are given).
+   into the content-keyed ``SampleCache`` (``out_dir/cache`` or ``cache_dir``), in ``workers``
+   processes where asked, collecting the endpoints for the intention goals on the way
+   (K-means, when no goals are given).
 2. **Stream** (``SampleDataset``): a ``torch.utils.data`` dataset of (cache file, row) pairs,
    read through a ``DataLoader`` (``workers`` processes; pinned memory on CUDA). Memory holds
    one pair per sample, not the samples, so it does not grow with the split.
@@ -33,6 +34,7 @@ agents, not scenes (deviations table).
 """
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import math
@@ -124,26 +126,85 @@ class SampleDataset(Dataset):
 
 
 def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "preprocess",
-            limit: int | None = None, keep: bool = False):
+            limit: int | None = None, keep: bool = False, workers: int = 0):
     """Stream the scenarios of ``files`` once (the first ``limit`` only, if given), filling
-    the cache. Returns the cache entries, the 8 s endpoints by type (for the goals) and, with
-    ``keep``, the ``Scenario`` objects (validation needs their ground truth), else []."""
+    the cache, in ``workers`` processes (0: in this one). Returns the cache entries in the
+    scenarios' order, the 8 s endpoints by type (for the goals) and, with ``keep``, the
+    ``Scenario`` objects (validation needs their ground truth), else []."""
     entries: list[tuple[str, int]] = []
     kept: list = []
+    pool = _CachePool(cache, workers) if workers else None
 
     def scenes():
+        count = 0
         for f in files:
             for scenario in iter_scenarios(f):
-                if limit is not None and len(entries) >= limit:
+                if limit is not None and count >= limit:
                     return
-                entries.append(cache.entry(scenario))
+                count += 1
+                if pool is None:
+                    entries.append(cache.entry(scenario))
+                else:
+                    entries.extend(pool.submit(scenario))
                 if keep:
                     kept.append(scenario)
                 yield scenario
 
     bar = tqdm(scenes(), desc=desc, unit="scene", disable=not progress, leave=False)
-    endpoints = endpoints_by_type(bar)
+    try:
+        endpoints = endpoints_by_type(bar)
+        if pool is not None:
+            entries.extend(pool.drain())
+    finally:
+        if pool is not None:
+            pool.close()
     return entries, endpoints, kept
+
+
+class _CachePool:
+    """Worker processes that fill a ``SampleCache``, with at most two scenes per worker in
+    flight (memory holds a few scenes, not the split) and results in submission order."""
+
+    def __init__(self, cache: SampleCache, workers: int):
+        import multiprocessing
+
+        # spawn: a fresh interpreter per worker (forking a process that already runs torch's
+        # thread pools can deadlock); each loads the LiDAR extractor once.
+        context = multiprocessing.get_context("spawn")
+        self.pool = context.Pool(workers, initializer=_cache_worker_start,
+                                 initargs=(cache.directory.parent, cache.config))
+        self.pending: collections.deque = collections.deque()
+        self.window = 2 * workers
+
+    def submit(self, scenario) -> list[tuple[str, int]]:
+        """Queue ``scenario``; returns the entries finished meanwhile (in order)."""
+        self.pending.append(self.pool.apply_async(_cache_worker_entry, (scenario,)))
+        done = []
+        while len(self.pending) >= self.window:
+            done.append(self.pending.popleft().get())
+        return done
+
+    def drain(self) -> list[tuple[str, int]]:
+        done = [result.get() for result in self.pending]
+        self.pending.clear()
+        return done
+
+    def close(self) -> None:
+        self.pool.terminate()
+        self.pool.join()
+
+
+_WORKER_CACHE: SampleCache | None = None     # one per preprocessing worker process
+
+
+def _cache_worker_start(root, config) -> None:
+    global _WORKER_CACHE
+    torch.set_num_threads(1)                  # the workers share the cores
+    _WORKER_CACHE = SampleCache(root, config)
+
+
+def _cache_worker_entry(scenario) -> tuple[str, int]:
+    return _WORKER_CACHE.entry(scenario)
 
 
 def _goals_from(config: MGTRConfig, endpoints, say=tqdm.write) -> np.ndarray:
@@ -221,7 +282,7 @@ class _Run:
                             config.inputs)
         if not self.group.main:
             self.group.barrier()                         # rank 0 fills the cache first
-        entries, endpoints, _ = prepare(data_files, cache, self.progress)
+        entries, endpoints, _ = prepare(data_files, cache, self.progress, workers=workers)
         self.data = SampleDataset(entries)
         if not len(self.data):
             raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
@@ -229,7 +290,8 @@ class _Run:
         self.val = None
         if val_files:
             val_entries, _, val_scenarios = prepare(val_files, cache, self.progress,
-                                                    "validation", val_scenes, keep=True)
+                                                    "validation", val_scenes, keep=True,
+                                                    workers=workers)
             val_data = SampleDataset(val_entries)      # read once: --val-scenes bounds it
             self.val = ([val_data[j] for j in range(len(val_data))], val_scenarios)
             self.say(f"validation: {len(val_scenarios)} scene(s), {len(self.val[0])} agent(s)")

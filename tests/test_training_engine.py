@@ -217,3 +217,34 @@ def test_batch_size_flag_overrides_the_preset(tmp_path):
     state = torch.load(run / "last.pt", weights_only=True)
     assert state["config"]["train"]["batch_size"] == 5
     assert state["step"] == 3                                           # 12 samples: 5, 5, 2
+
+
+def test_preprocessing_workers_fill_the_cache_as_one_process_does(tmp_path):
+    config = tiny().inputs
+    one = prepare([SAMPLES], SampleCache(tmp_path / "one", config))
+    two = prepare([SAMPLES], SampleCache(tmp_path / "two", config), workers=2)
+    assert [(p.split("/")[-1], n) for p, n in one[0]] == [(p.split("/")[-1], n) for p, n in
+                                                         two[0]]
+    for key in one[1]:
+        np.testing.assert_array_equal(one[1][key], two[1][key])
+    for (a, n), (b, _) in zip(one[0], two[0], strict=True):
+        for i in range(n):
+            x, y = SampleCache.load(a, i), SampleCache.load(b, i)
+            for name, value in vars(x).items():
+                np.testing.assert_array_equal(getattr(y, name), value, err_msg=name)
+
+
+def test_preprocess_fills_the_cache_train_then_reads(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    assert main(["preprocess", "--preset", "tiny", "--data", SAMPLES, "--cache", str(cache),
+                 "--ablation", "baseline", "motion_aware_search"]) == 0
+    out = capsys.readouterr().out
+    assert "baseline: 3 scene(s), 12 sample(s)" in out and "motion_aware_search: 3" in out
+    files = sorted(cache.rglob("*.npz"))
+    assert len(files) == 6                                  # two rows, two input configs
+    stamps = [f.stat().st_mtime_ns for f in files]
+    assert main(["train", "--preset", "tiny", "--ablation", "motion_aware_search", "--data",
+                 SAMPLES, "--cache", str(cache), "--out", str(tmp_path / "run"),
+                 "--epochs", "1"]) == 0
+    assert sorted(cache.rglob("*.npz")) == files              # every entry was a hit
+    assert [f.stat().st_mtime_ns for f in files] == stamps
