@@ -50,11 +50,20 @@ def atomic_file(path) -> Iterator:
         raise
 
 
+DEFLATE_MAX_RATIO = 1032  # deflate's largest expansion of its compressed bytes
+
+
 def check_npz_members(path) -> None:
     """Refuse an ``.npz`` whose arrays declare more bytes than the file holds (a crafted or
-    truncated header would otherwise ask for any amount of memory) or hold Python objects."""
+    truncated header would otherwise ask for any amount of memory) or hold Python objects.
+    A compressed member may not claim more than deflate can expand to (1,032 times its
+    compressed bytes), so memory stays bounded by the file's size."""
     with zipfile.ZipFile(path) as archive:
         for info in archive.infolist():
+            if (info.compress_type != zipfile.ZIP_STORED
+                    and info.file_size > DEFLATE_MAX_RATIO * info.compress_size + 1024):
+                raise ValueError(f"array '{info.filename}' claims {info.file_size:,} bytes "
+                                 f"from {info.compress_size:,} compressed")
             with archive.open(info) as fh:
                 version = np.lib.format.read_magic(fh)
                 read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)

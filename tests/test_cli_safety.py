@@ -214,14 +214,22 @@ def test_unreadable_checkpoints_are_named(run, capsys, tmp_path, content):
     assert not (tmp_path / "p.npz").exists()
 
 
-@pytest.mark.parametrize("content", ["empty", "truncated", "huge_header"])
+@pytest.mark.parametrize("content", ["empty", "truncated", "huge_header", "deflate_bomb"])
 def test_unreadable_npz_files_are_named(run, capsys, tmp_path, content):
     import io
+    import struct
     import zipfile
 
     root, data, _, predictions = run
     bad = tmp_path / "bad.npz"
-    if content == "huge_header":            # declares 8 PB of float64, holds 64 bytes
+    if content == "deflate_bomb":           # a compressed member claiming 4 GB from ~100 B
+        with zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("trajectory.npy", b"\0" * 10_000)
+        raw = bytearray(bad.read_bytes())
+        at = raw.index(b"PK\x01\x02") + 24                  # central directory: file size
+        raw[at: at + 4] = struct.pack("<I", 0xF0000000)
+        bad.write_bytes(bytes(raw))
+    elif content == "huge_header":          # declares 8 PB of float64, holds 64 bytes
         header = io.BytesIO()
         np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
                                                       "shape": (10 ** 9, 10 ** 6)})
@@ -232,6 +240,8 @@ def test_unreadable_npz_files_are_named(run, capsys, tmp_path, content):
         bad.write_bytes(b"" if content == "empty" else raw[: len(raw) // 2])
     code, err = _run(["evaluate", "--predictions", str(bad), "--data", str(data)], capsys)
     assert code == 2 and str(bad) in err and "cannot read as .npz" in err, err
+    if content == "deflate_bomb":
+        assert "claims 4,026,531,840 bytes" in err, err
 
 
 def test_a_closed_pipe_stops_quietly(tmp_path):

@@ -226,9 +226,9 @@ class SampleCache:
         samples = scene_samples(scenario, self.config)
         arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
                   for fl in fields(AgentSample) if fl.name != "scenario_id"}
-        with atomic_file(path) as fh:
-            np.savez(fh, count=len(samples), scenario_id=np.str_(scenario.scenario_id),
-                     **arrays)
+        with atomic_file(path) as fh:  # compressed: padding-heavy arrays shrink ~12x
+            np.savez_compressed(fh, count=len(samples),
+                                scenario_id=np.str_(scenario.scenario_id), **arrays)
         return samples
 
 
