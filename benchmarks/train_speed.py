@@ -4,9 +4,11 @@ CPU's (or GPU's) matrix-multiply rate that a training step reaches, measured in 
     python benchmarks/train_speed.py [--presets tiny laptop paper] [--precisions fp32 bf16]
                                      [--steps 5] [--reference] [--baseline REV] [--device cpu]
 
-For each preset and precision, one batch of the preset's batch size is drawn from the sample
-town's scenes (with LiDAR), and ``--steps`` AdamW steps (after 2 warm-up steps) are timed,
-forward + backward + optimiser; the median step is reported. Printed per row:
+For each preset and precision, batches of the preset's batch size are drawn from the sample
+town's scenes (with LiDAR), a new one each step as in training, and ``--steps`` AdamW steps
+(after 2 warm-up steps) are timed, forward + backward + optimiser, with
+``torch.use_deterministic_algorithms(True)`` as ``train`` runs; the median step is reported.
+(GFLOP per sample are counted on the first batch.) Printed per row:
 
 * ``samples/s`` and ``s/step``;
 * ``GFLOP/sample``: matrix-multiply FLOPs of forward + backward per sample, counted by
@@ -97,7 +99,10 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     cfg = PRESETS[preset]()
     samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
     size = cfg.train.batch_size
-    batch = collate([samples[i % len(samples)] for i in range(size)], cfg.inputs).to(device)
+    draw = np.random.default_rng(0)         # a new batch each step, as training has
+    batches = [collate([samples[i] for i in draw.choice(len(samples), size)], cfg.inputs)
+               .to(device) for _ in range(steps + 3)]
+    torch.use_deterministic_algorithms(True)                          # as train() runs
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32)).to(device)
@@ -107,7 +112,7 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     cast = (torch.autocast(device_type=device, dtype=torch.bfloat16) if precision == "bf16"
             else nullcontext())
 
-    def step():
+    def step(batch):
         with cast:
             loss = model.loss(batch)["total"]
         opt.zero_grad()
@@ -119,15 +124,16 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     with _reference_paths():  # the useful FLOPs: counted once, on the reference path
         counter = FlopCounterMode(display=False)
         with counter:
-            step()
+            step(batches[0])
     with _reference_paths() if reference else nullcontext():
-        for _ in range(2):
-            step()
+        for batch in batches[1:3]:
+            step(batch)
         times = []
-        for _ in range(steps):
+        for batch in batches[3:]:
             t = time.perf_counter()
-            step()
+            step(batch)
             times.append(time.perf_counter() - t)
+    torch.use_deterministic_algorithms(False)
     seconds = statistics.median(times)
     flops = counter.get_total_flops() / size
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
