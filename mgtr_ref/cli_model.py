@@ -58,13 +58,16 @@ def _data_files(data: list[str], flag: str = "--data") -> list:
     return files
 
 
-def _config(args):
+def _config(args, row: str | None = None):
+    """The ``--preset`` config, with ``--batch-size`` and the Table III row (``row``, else
+    ``--ablation``) applied."""
     from mgtr_ref.model.mgtr import PRESETS, ablation
 
     config = PRESETS[args.preset]()
     if getattr(args, "batch_size", None):
         config = replace(config, train=replace(config.train, batch_size=args.batch_size))
-    return ablation(config, args.ablation) if getattr(args, "ablation", None) else config
+    row = row or getattr(args, "ablation", None)
+    return ablation(config, row) if row else config
 
 
 def _goals(args) -> None:
@@ -187,15 +190,13 @@ def _predict(args) -> None:
 
 def _preprocess(args) -> None:
     from mgtr_ref.inputs.sample import SampleCache
-    from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS, ablation
+    from mgtr_ref.model.mgtr import ABLATION_ROWS
     from mgtr_ref.training import prepare
 
     args.data = _data_files(args.data)
     rows = ABLATION_ROWS if "all" in (args.ablation or []) else (args.ablation or [None])
     for row in rows:
-        config = PRESETS[args.preset]()
-        config = ablation(config, row) if row else config
-        cache = SampleCache(args.cache, config.inputs)
+        cache = SampleCache(args.cache, _config(args, row).inputs)
         entries, _, _ = prepare(args.data, cache, progress=True, desc=row or args.preset,
                                 workers=args.workers)
         size = sum(f.stat().st_size for f in cache.directory.iterdir() if f.is_file())

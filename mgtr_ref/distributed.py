@@ -79,7 +79,7 @@ class Group:
         if self.world == 1:
             return values
         keys = sorted(values)
-        total = torch.tensor([values[k] for k in keys], dtype=torch.float64)
+        total = torch.tensor([values[k] for k in keys], dtype=torch.float64)  # (keys,)
         dist.all_reduce(total)
         return dict(zip(keys, total.tolist(), strict=True))
 

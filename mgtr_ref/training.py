@@ -282,19 +282,7 @@ class _Run:
                             config.inputs)
         if not self.group.main:
             self.group.barrier()                         # rank 0 fills the cache first
-        entries, endpoints, _ = prepare(data_files, cache, self.progress, workers=workers)
-        self.data = SampleDataset(entries)
-        if not len(self.data):
-            raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
-        self.say(f"data: {len(entries)} scene(s), {len(self.data)} agent(s) to predict")
-        self.val = None
-        if val_files:
-            val_entries, _, val_scenarios = prepare(val_files, cache, self.progress,
-                                                    "validation", val_scenes, keep=True,
-                                                    workers=workers)
-            val_data = SampleDataset(val_entries)      # read once: --val-scenes bounds it
-            self.val = ([val_data[j] for j in range(len(val_data))], val_scenarios)
-            self.say(f"validation: {len(val_scenarios)} scene(s), {len(self.val[0])} agent(s)")
+        endpoints = self._prepare(cache, data_files, val_files, val_scenes, workers)
         if self.group.main:
             self.group.barrier()
         # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
@@ -324,6 +312,24 @@ class _Run:
         # Events after the checkpoint are purged, as _resume truncates metrics.jsonl.
         self.board = (TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
                       if self.group.main else None)
+
+    def _prepare(self, cache, data_files, val_files, val_scenes, workers):
+        """The training dataset and the validation samples and scenes (``self.data``,
+        ``self.val``); returns the training endpoints for the goals."""
+        entries, endpoints, _ = prepare(data_files, cache, self.progress, workers=workers)
+        self.data = SampleDataset(entries)
+        if not len(self.data):
+            raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")
+        self.say(f"data: {len(entries)} scene(s), {len(self.data)} agent(s) to predict")
+        self.val = None
+        if val_files:
+            val_entries, _, val_scenarios = prepare(val_files, cache, self.progress,
+                                                    "validation", val_scenes, keep=True,
+                                                    workers=workers)
+            val_data = SampleDataset(val_entries)      # read once: --val-scenes bounds it
+            self.val = ([val_data[j] for j in range(len(val_data))], val_scenarios)
+            self.say(f"validation: {len(val_scenarios)} scene(s), {len(self.val[0])} agent(s)")
+        return endpoints
 
     def say(self, line: str) -> None:
         if self.progress:
@@ -401,12 +407,16 @@ class _Run:
     def _train_record(self, rate) -> dict:
         """Epochs done, steps done, learning rate, this epoch's mean loss terms (over all
         processes), samples/s."""
-        sums = self.group.sum({**self.sums, " count": float(self.count)})
-        count = max(sums.pop(" count"), 1.0)
+        sums, count = self._epoch_totals()
         return {"epoch": self.epoch, "step": self.step,
                 "lr": self.opt.param_groups[0]["lr"],
-                "loss": {key: value / count for key, value in sums.items()},
+                "loss": {key: value / max(count, 1) for key, value in sums.items()},
                 "samples_per_s": rate}
+
+    def _epoch_totals(self) -> tuple[dict[str, float], int]:
+        """This epoch's loss-term sums (term x samples) and sample count, over all ranks."""
+        sums = self.group.sum({**self.sums, " count": float(self.count)})
+        return sums, int(sums.pop(" count"))
 
     def _validate(self) -> dict:
         """Official metrics of the model on the validation scenes: averages and the
@@ -434,8 +444,7 @@ class _Run:
 
     def _save(self, path: Path, optimiser: bool = True) -> None:
         """Rank 0 writes; the loss sums and every rank's random state are gathered first."""
-        sums = self.group.sum({**self.sums, " count": float(self.count)})
-        count = int(sums.pop(" count"))
+        sums, count = self._epoch_totals()
         extra = {"best_mAP": self.best, "step": self.step, "step_in_epoch": self.step_in_epoch,
                  "epoch_sums": sums, "epoch_count": count}
         if optimiser:

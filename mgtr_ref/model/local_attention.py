@@ -117,11 +117,6 @@ class LocalAttentionLayer(nn.Module):
         x = self.norm2(x + self.drop(self.ffn(x)))
         return x * token_mask[..., None]
 
-    def _heads(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, N, C) -> (B·h·N, dh): one row per token and head, for per-head gathering."""
-        b, n, _ = x.shape
-        return x.view(b, n, self.h, self.dh).transpose(1, 2).reshape(b * self.h * n, self.dh)
-
     def _attend(self, q, k, v, index, valid):
         """Queries (B, h, c, dh) over their neighbours -> (B, c, C), in the form that is
         cheaper and keeps no more memory (module docstring).
