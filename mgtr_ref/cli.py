@@ -6,6 +6,7 @@
     mgtr-ref goals | describe | train | predict      the model (``mgtr_ref.cli_model``)
     mgtr-ref simulate --scenes N --seed S --out DIR  sample-town scenes (``mgtr_ref.town``)
     mgtr-ref lidar-pretrain --train D --val D --out F  the LiDAR extractor (``mgtr_ref.lidar_net``)
+    mgtr-ref ablation --protocol quick --out DIR     Table III, resumable (``mgtr_ref.ablation``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -40,6 +41,7 @@ import sys
 import warnings
 from collections import Counter
 
+from mgtr_ref.ablation.cli import add_command as add_ablation_command
 from mgtr_ref.cli_checks import check_output_file, refuse_overwriting_inputs
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
@@ -146,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_commands(sub)
     add_simulate_command(sub)
     add_pretrain_command(sub)
+    add_ablation_command(sub)
     return parser
 
 

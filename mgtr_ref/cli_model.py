@@ -1,9 +1,9 @@
 """The model commands of ``mgtr-ref`` (registered by ``mgtr_ref.cli``).
 
     mgtr-ref goals --data FILE [FILE ...] --k 64 --out goals.npz     K-means intention goals
-    mgtr-ref describe --preset paper|laptop|tiny [--ablation ROW] [--json]
+    mgtr-ref describe --preset paper|laptop|small|tiny [--ablation ROW] [--json]
     mgtr-ref train --preset tiny --data FILE|DIR|GLOB ... --out RUN_DIR [--epochs N]
-                   [--batch-size N] [--device cuda]
+                   [--batch-size N] [--scenes N] [--seed S] [--device cuda]
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
                    [--checkpoint-every N] [--cache DIR] [--workers N]
     mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
@@ -66,6 +66,8 @@ def _config(args, row: str | None = None):
     config = PRESETS[args.preset]()
     if getattr(args, "batch_size", None):
         config = replace(config, train=replace(config.train, batch_size=args.batch_size))
+    if getattr(args, "seed", None) is not None:
+        config = replace(config, train=replace(config.train, seed=args.seed))
     row = row or getattr(args, "ablation", None)
     return ablation(config, row) if row else config
 
@@ -142,7 +144,7 @@ def _train(args) -> None:
                   epochs=args.epochs, precision=args.precision, val_files=args.val,
                   val_scenes=args.val_scenes, resume=args.resume,
                   checkpoint_every=args.checkpoint_every, cache_dir=args.cache,
-                  workers=args.workers)
+                  workers=args.workers, scenes=args.scenes)
     last = model.history[-1]
     best = f"; best.pt: val mAP {max(h['val_mAP'] for h in model.history):.4f}" \
         if "val_mAP" in last else ""
@@ -245,6 +247,10 @@ def add_commands(sub) -> None:
             p.add_argument("--batch-size", type=positive_int, metavar="N",
                            help="override the preset's batch: agent samples per step, over "
                            "all processes under torchrun")
+            p.add_argument("--scenes", type=positive_int, metavar="N",
+                           help="train on the first N scenes of --data only")
+            p.add_argument("--seed", type=int, help="override the preset's seed (weights, "
+                           "dropout, batch order)")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
             p.add_argument("--device", default="cpu", help="cpu or cuda")
             p.add_argument("--precision", choices=PRECISIONS, default="auto",

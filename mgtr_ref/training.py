@@ -229,7 +229,7 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
           device: str = "cpu", epochs: int | None = None, progress: bool = True,
           precision: str = "fp32", val_files=None, val_scenes: int | None = None,
           resume: bool = False, checkpoint_every: int | None = None,
-          cache_dir=None, workers: int = 0) -> MGTR:
+          cache_dir=None, workers: int = 0, scenes: int | None = None) -> MGTR:
     """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model.
 
     ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed.
@@ -238,6 +238,7 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     continue from ``out_dir/last.pt`` (bit-exact on CPU). ``checkpoint_every``: also write
     ``last.pt`` every that many steps. ``cache_dir``: the sample cache (default
     ``out_dir/cache``; content-keyed, so runs may share one). ``workers``: DataLoader workers.
+    ``scenes``: train on the first that many scenes of ``data_files`` only.
     Runs with ``torch.use_deterministic_algorithms``: the CPU kernels that accumulate
     gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
     and two runs with one seed drift apart by about 1e-4 within two epochs."""
@@ -246,7 +247,7 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     try:
         return _Run(config, data_files, out_dir, goals, device, epochs, progress, precision,
                     val_files, val_scenes, resume, checkpoint_every, cache_dir,
-                    workers).run()
+                    workers, scenes).run()
     finally:
         torch.use_deterministic_algorithms(previous)
 
@@ -267,7 +268,7 @@ class _Run:
 
     def __init__(self, config, data_files, out_dir, goals, device, epochs, progress,
                  precision, val_files, val_scenes, resume, checkpoint_every, cache_dir,
-                 workers):
+                 workers, scenes=None):
         self.group = Group.from_environment(device)       # torchrun's processes, or one
         if self.group.world > 1 and torch.device(device).type == "cuda":
             device = f"cuda:{torch.cuda.current_device()}"
@@ -282,7 +283,7 @@ class _Run:
                             config.inputs)
         if not self.group.main:
             self.group.barrier()                         # rank 0 fills the cache first
-        endpoints = self._prepare(cache, data_files, val_files, val_scenes, workers)
+        endpoints = self._prepare(cache, data_files, val_files, val_scenes, workers, scenes)
         if self.group.main:
             self.group.barrier()
         # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
@@ -313,10 +314,14 @@ class _Run:
         self.board = (TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
                       if self.group.main else None)
 
-    def _prepare(self, cache, data_files, val_files, val_scenes, workers):
+    def _prepare(self, cache, data_files, val_files, val_scenes, workers, scenes):
         """The training dataset and the validation samples and scenes (``self.data``,
         ``self.val``); returns the training endpoints for the goals."""
-        entries, endpoints, _ = prepare(data_files, cache, self.progress, workers=workers)
+        entries, endpoints, _ = prepare(data_files, cache, self.progress, limit=scenes,
+                                        workers=workers)
+        if scenes is not None and len(entries) < scenes:
+            raise ValueError(f"{', '.join(map(str, data_files))}: {len(entries)} scene(s), "
+                             f"fewer than the {scenes} asked for")
         self.data = SampleDataset(entries)
         if not len(self.data):
             raise ValueError(f"{', '.join(map(str, data_files))}: no agents to predict")

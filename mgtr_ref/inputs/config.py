@@ -53,6 +53,12 @@ def laptop() -> InputConfig:
     return replace(InputConfig(), max_agents=64, num_map_tokens=256, num_lidar_tokens=128)
 
 
+def small() -> InputConfig:
+    """The Table III protocols' inputs (``mgtr_ref.ablation``): a quarter of ``laptop``'s
+    agents and half its map and LiDAR tokens, for many short trainings on 2 cores."""
+    return replace(InputConfig(), max_agents=32, num_map_tokens=128, num_lidar_tokens=64)
+
+
 def tiny() -> InputConfig:
     """Small enough for unit tests and notebooks."""
     return replace(InputConfig(), max_agents=32, num_map_tokens=64, num_lidar_tokens=32)

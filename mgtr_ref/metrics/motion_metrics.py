@@ -138,10 +138,10 @@ def _bucket_of_groups(inputs: MetricsInputs, groups: Groups, config: MetricsConf
 
 
 def _map_samples(groups, match, measured, bucket, type_index, soft: bool):
-    """mAP samples (spec 5.3): keys, confidences, TP flags, and ground truths per key.
+    """mAP samples (spec 5.3): keys, confidences, TP flags and groups of the samples, and the
+    key and whether it is counted, per group and step (its ground truth).
 
     match (G, K', 3), measured (G, 3), bucket (G,), type_index (G,) 0..2 or -1."""
-    num_keys = len(REPORTED_TYPES) * 3 * NUM_TRAJECTORY_TYPES
     conf = groups.score[:, : match.shape[1]]                               # (G, K')
     order = np.argsort(-conf, axis=1, kind="stable")                      # by confidence
     conf = np.take_along_axis(conf, order, 1)
@@ -152,8 +152,7 @@ def _map_samples(groups, match, measured, bucket, type_index, soft: bool):
     key = (type_index[:, None] * 3 + np.arange(3)) * NUM_TRAJECTORY_TYPES + bucket[:, None]
     take = keep & ok[:, None, :]                                           # (G, K', 3)
     g, k, s = np.nonzero(take)
-    num_gt = np.bincount(key[ok], minlength=num_keys)
-    return key[g, s], conf[g, k], first_tp[g, k, s], num_gt
+    return MapSamples(key[g, s], conf[g, k], first_tp[g, k, s], g, key, ok)
 
 
 def prediction_matches(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE):
@@ -173,22 +172,94 @@ def prediction_matches(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE)
     return groups, match, valid[..., list(config.measurement_steps)].all(1), states, valid
 
 
-def _mean_by_type(samples: np.ndarray, type_index: np.ndarray) -> np.ndarray:
-    """(G, 3) samples (NaN = none) -> (3 types, 3 steps) float64 mean; 0 where none."""
+def _mean_by_type(samples: np.ndarray, type_index: np.ndarray, weight: np.ndarray
+                  ) -> np.ndarray:
+    """(G, 3) samples (NaN = none), (G,) weights -> (3 types, 3 steps) float64 weighted mean;
+    0 where none."""
     out = np.zeros((len(REPORTED_TYPES), samples.shape[1]))
     for t in range(len(REPORTED_TYPES)):  # three object types
-        mine = samples[type_index == t]                                    # (G_t, 3)
-        count = np.isfinite(mine).sum(0)
-        out[t] = np.where(count > 0, np.nansum(mine, 0) / np.maximum(count, 1), 0.0)
+        mine, w = samples[type_index == t], weight[type_index == t, None]  # (G_t, 3), (G_t, 1)
+        count = (np.isfinite(mine) * w).sum(0)
+        total = np.where(np.isfinite(mine), mine * w, 0.0).sum(0)
+        out[t] = np.where(count > 0, total / np.maximum(count, 1), 0.0)
     return out
 
 
-def _mean_average_precision(keys, conf, is_tp, num_gt) -> np.ndarray:
-    """(3 types, 3 steps) mAP: mean AP over the trajectory buckets that have samples (spec 5.4)."""
+def _mean_average_precision(samples: "MapSamples", weight: np.ndarray) -> np.ndarray:
+    """(3 types, 3 steps) mAP: mean AP over the trajectory buckets that have samples (spec 5.4);
+    group ``g`` counts ``weight[g]`` times."""
+    num_keys = len(REPORTED_TYPES) * 3 * NUM_TRAJECTORY_TYPES
+    pick = np.repeat(np.arange(len(samples.group)), weight[samples.group])
+    keys, conf, is_tp = samples.key[pick], samples.confidence[pick], samples.is_tp[pick]
+    num_gt = np.bincount(samples.group_key[samples.group_ok],
+                         weights=np.broadcast_to(weight[:, None], samples.group_ok.shape)
+                         [samples.group_ok], minlength=num_keys).astype(np.int64)
     ap = average_precision(keys, conf, is_tp, num_gt).reshape(3, 3, NUM_TRAJECTORY_TYPES)
-    present = bucket_has_samples(keys, len(num_gt)).reshape(ap.shape)
+    present = bucket_has_samples(keys, num_keys).reshape(ap.shape)
     count = present.sum(-1)
     return np.where(count > 0, (ap * present).sum(-1) / np.maximum(count, 1), 0.0)
+
+
+@dataclass(frozen=True)
+class MapSamples:
+    """The mAP samples of every group (spec 5.3), and each group's ground-truth keys."""
+
+    key: np.ndarray         # (S,) bucket: (type, horizon, trajectory type)
+    confidence: np.ndarray  # (S,) float64
+    is_tp: np.ndarray       # (S,) bool
+    group: np.ndarray       # (S,) group of the sample
+    group_key: np.ndarray   # (G, 3) bucket of the group's ground truth per step
+    group_ok: np.ndarray    # (G, 3) bool: that ground truth is counted
+
+
+@dataclass(frozen=True)
+class GroupStatistics:
+    """What each prediction group contributes to the metrics, before pooling: ``aggregate``
+    pools them (every group once, or by weights: a bootstrap over scenarios)."""
+
+    row: np.ndarray         # (G,) batch row (scenario) of each group
+    type_index: np.ndarray  # (G,) reported type 0..2, -1 for other types
+    samples: dict[str, np.ndarray]  # minADE, minFDE, MissRate, OverlapRate: (G, 3), NaN = none
+    map_samples: dict[str, MapSamples]  # mAP, SoftmAP
+    config: MetricsConfig
+
+
+def group_statistics(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE
+                     ) -> GroupStatistics:
+    """Every group's minADE, minFDE, miss and overlap per horizon and its mAP samples."""
+    groups, match, measured, states, valid = prediction_matches(inputs, config)  # (G, K', 3)
+    steps = list(config.measurement_steps)
+    dist = np.hypot(*np.moveaxis(groups.trajectory - states[:, None, ..., :2], -1, 0))
+    min_ade, min_fde = _displacement_metrics(dist, valid, groups.member, steps)  # (G, 3)
+    miss = np.where(measured, ~match.any(1), np.nan)                       # (G, 3)
+    overlap = np.logical_or.accumulate(overlap_per_step(inputs, groups, config), 1)[:, steps]
+    type_values = np.array(list(REPORTED_TYPES.values()))
+    in_type = groups.object_type[:, None] == type_values                   # (G, 3)
+    type_index = np.where(in_type.any(1), np.argmax(in_type, 1), -1)
+    bucket = _bucket_of_groups(inputs, groups, config)
+    return GroupStatistics(
+        row=groups.row, type_index=type_index,
+        samples={"minADE": min_ade, "minFDE": min_fde, "MissRate": miss,
+                 "OverlapRate": overlap.astype(np.float64)},
+        map_samples={name: _map_samples(groups, match, measured, bucket, type_index, soft)
+                     for name, soft in (("mAP", False), ("SoftmAP", True))},
+        config=config)
+
+
+def aggregate(stats: GroupStatistics, weight: np.ndarray | None = None) -> MotionMetrics:
+    """Pool the groups' statistics into the six metrics; group ``g`` counts ``weight[g]``
+    (a non-negative int) times, once each by default."""
+    weight = (np.ones(len(stats.row), np.int64) if weight is None
+              else np.asarray(weight, np.int64))
+    values = {name: _mean_by_type(s, stats.type_index, weight)
+              for name, s in stats.samples.items()}
+    for name, samples in stats.map_samples.items():
+        values[name] = _mean_average_precision(samples, weight)
+    counted = weight[:, None] * (stats.type_index[:, None] == np.arange(len(REPORTED_TYPES)))
+    num_groups = counted.sum(0)
+    for name in values:
+        values[name] = np.where(num_groups[:, None] == 0, -1.0, values[name]).astype(np.float32)
+    return MotionMetrics(values=values, num_groups=num_groups, config=stats.config)
 
 
 def compute_motion_metrics(inputs: MetricsInputs, config: MetricsConfig = CHALLENGE
@@ -200,24 +271,4 @@ def compute_motion_metrics(inputs: MetricsInputs, config: MetricsConfig = CHALLE
     Returns:
         ``MotionMetrics`` with (3 types, 3 horizons) float32 values, -1 for absent types.
     """
-    groups, match, measured, states, valid = prediction_matches(inputs, config)  # (G, K', 3)
-    steps = list(config.measurement_steps)
-    dist = np.hypot(*np.moveaxis(groups.trajectory - states[:, None, ..., :2], -1, 0))
-    min_ade, min_fde = _displacement_metrics(dist, valid, groups.member, steps)  # (G, 3)
-    miss = np.where(measured, ~match.any(1), np.nan)                       # (G, 3)
-    overlap = np.logical_or.accumulate(overlap_per_step(inputs, groups, config), 1)[:, steps]
-    type_values = np.array(list(REPORTED_TYPES.values()))
-    in_type = groups.object_type[:, None] == type_values                   # (G, 3)
-    type_index = np.where(in_type.any(1), np.argmax(in_type, 1), -1)
-    bucket = _bucket_of_groups(inputs, groups, config)
-    values = {"minADE": _mean_by_type(min_ade, type_index),
-              "minFDE": _mean_by_type(min_fde, type_index),
-              "MissRate": _mean_by_type(miss, type_index),
-              "OverlapRate": _mean_by_type(overlap.astype(np.float64), type_index)}
-    for name, soft in (("mAP", False), ("SoftmAP", True)):
-        samples = _map_samples(groups, match, measured, bucket, type_index, soft)
-        values[name] = _mean_average_precision(*samples)
-    absent = ~in_type.any(0)                                               # (3,) no groups
-    for name in values:
-        values[name] = np.where(absent[:, None], -1.0, values[name]).astype(np.float32)
-    return MotionMetrics(values=values, num_groups=in_type.sum(0), config=config)
+    return aggregate(group_statistics(inputs, config))

@@ -43,6 +43,13 @@ def laptop() -> EncoderConfig:
                    future_hidden=256)
 
 
+def small() -> EncoderConfig:
+    """Width 64, 3 layers, no dropout (the Table III protocols train for minutes)."""
+    return replace(EncoderConfig(), d_model=64, num_heads=4, ffn_dim=128, num_layers=3,
+                   num_neighbors=16, agent_hidden=64, map_hidden=32, lidar_hidden=64,
+                   future_hidden=64, dropout=0.0)
+
+
 def tiny() -> EncoderConfig:
     return replace(EncoderConfig(), d_model=32, num_heads=4, ffn_dim=64, num_layers=2,
                    num_neighbors=8, agent_hidden=32, map_hidden=16, lidar_hidden=32,

@@ -84,6 +84,20 @@ def laptop() -> MGTRConfig:
                                         decay_start_epoch=12))
 
 
+def small() -> MGTRConfig:
+    """The model of the Table III protocols (``mgtr_ref.ablation``): ``laptop`` at half the
+    width and fewer tokens and layers, trained for a few epochs at a higher learning rate."""
+    return MGTRConfig(inputs=input_presets.small(), encoder=encoder_presets.small(),
+                      decoder=DecoderConfig(num_goals=16, num_layers=3, num_heads=4,
+                                            ffn_dim=128, dropout=0.0,
+                                            num_motion_map_tokens=48,
+                                            num_trajectory_map_tokens=24,
+                                            num_motion_lidar_tokens=24,
+                                            num_trajectory_lidar_tokens=12),
+                      train=TrainConfig(batch_size=16, learning_rate=1e-3, epochs=8,
+                                        decay_start_epoch=4, decay_every=1))
+
+
 def tiny() -> MGTRConfig:
     return MGTRConfig(inputs=input_presets.tiny(), encoder=encoder_presets.tiny(),
                       decoder=DecoderConfig(num_goals=8, num_layers=2, num_heads=4, ffn_dim=64,
@@ -95,7 +109,7 @@ def tiny() -> MGTRConfig:
                                         decay_start_epoch=120, decay_every=10))
 
 
-PRESETS = {"paper": paper, "laptop": laptop, "tiny": tiny}
+PRESETS = {"paper": paper, "laptop": laptop, "small": small, "tiny": tiny}
 ABLATION_ROWS = ("baseline", "multi_granular_map", "multi_granular_lidar", "motion_aware_search")
 
 

@@ -65,28 +65,34 @@ def pedestrian_surfaces(log: TrafficLog, world, features) -> dict:
             "elsewhere": float((~on_walk & ~crossing).mean())}
 
 
-def scene_effects(scene) -> dict:
-    """Share of pedestrians' future positions on LiDAR-visible walkable ground off the map."""
+def on_unmapped_walkable(scene, xy: np.ndarray, near: float = 1.0) -> np.ndarray:
+    """(P,) bool: positions ``xy`` (P, 2) on walkable ground that the scene's LiDAR sweep shows
+    (a sidewalk, walkable or curb point within ``near`` m) and its map does not (outside every
+    crosswalk polygon, grown by ``near``: the only walkable ground a WOMD map draws)."""
     from scipy.spatial import cKDTree
 
-    if scene.lidar is None:
-        return {"pedestrian_future_positions": 0, "on_visible_unmapped_walkable": 0.0}
-    pts = scene.lidar.points_world()
-    walk = pts[np.isin(scene.lidar.labels, WALKING), :2]
+    if scene.lidar is None or not len(xy):
+        return np.zeros(len(xy), bool)
+    walk = scene.lidar.points_world()[np.isin(scene.lidar.labels, WALKING), :2]
+    if not len(walk):
+        return np.zeros(len(xy), bool)
+    visible = cKDTree(walk).query(xy, distance_upper_bound=near)[0] < np.inf
+    mapped = np.zeros(len(xy), bool)
+    for f in scene.map_features:
+        if isinstance(f, Crosswalk):
+            mapped |= PolyPath(f.polygon[:, :2]).contains_points(xy, radius=near)
+    return visible & ~mapped
+
+
+def scene_effects(scene) -> dict:
+    """Share of pedestrians' future positions on LiDAR-visible walkable ground off the map."""
     t = scene.tracks
     peds = t.object_types == ObjectType.PEDESTRIAN
     future = t.states[peds, scene.current_time_index + 1:, :2][t.valid[peds,
                                                                    scene.current_time_index + 1:]]
-    if not len(future) or not len(walk):
-        return {"pedestrian_future_positions": int(len(future)),
-                "on_visible_unmapped_walkable": 0.0}
-    visible = cKDTree(walk).query(future, distance_upper_bound=1.0)[0] < np.inf
-    mapped = np.zeros(len(future), bool)
-    for f in scene.map_features:
-        if isinstance(f, Crosswalk):
-            mapped |= PolyPath(f.polygon[:, :2]).contains_points(future, radius=1.0)
+    share = float(on_unmapped_walkable(scene, future).mean()) if len(future) else 0.0
     return {"pedestrian_future_positions": int(len(future)),
-            "on_visible_unmapped_walkable": float((visible & ~mapped).mean())}
+            "on_visible_unmapped_walkable": share}
 
 
 def red_light_entries(log: TrafficLog, table, features) -> dict:

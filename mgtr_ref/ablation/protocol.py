@@ -1,0 +1,91 @@
+"""The Table III protocols: which data, which model, how long, which seeds.
+
+A protocol fixes everything an ablation number depends on except the row and the seed:
+
+==========  =====  ======  =====  ======  =====  =========================================
+protocol    train  test    model  epochs  seeds  for
+==========  =====  ======  =====  ======  =====  =========================================
+``quick``   400    100     small  8       0      a class or a first look (~25 min, 2 cores)
+``laptop``  see ``PROTOCOLS``     small          the committed results (``book/results``)
+==========  =====  ======  =====  ======  =====  =========================================
+
+Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scenes`` of the
+``train`` split and the first ``test_scenes`` of the ``test`` split, whose towns never train
+(seed ``data_seed``). The model is ``PRESETS[preset]`` with its epochs replaced, the Table III row
+applied (``mgtr_ref.model.mgtr.ablation``) and the seed set (which draws the weights, the
+dropout and the batch order; the data stay the same). Every run is scored on the test split
+with the official metrics at its last epoch; there is no model selection on the test split.
+``PAPER_TABLE_III`` holds the paper's numbers for comparison.
+
+Deviations from the paper: the paper trains on 20 % of WOMD-LiDAR with the full model for 30
+epochs and reports one run per row on the validation set; the protocols train a smaller model
+briefly on simulated scenes, repeat each row over seeds and score held-out test towns
+(``book/deviations.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS, MGTRConfig, ablation
+
+ROW_TITLES = {"baseline": "Baseline", "multi_granular_map": "+ multi-granular map",
+              "multi_granular_lidar": "+ multi-granular LiDAR",
+              "motion_aware_search": "+ motion-aware context search"}
+
+# Table III of the paper: mAP on the WOMD-LiDAR validation set, one run per row.
+PAPER_TABLE_III = {
+    "baseline": {"vehicle": 0.3860, "pedestrian": 0.3682, "cyclist": 0.2881, "average": 0.3474},
+    "multi_granular_map": {"vehicle": 0.3895, "pedestrian": 0.3730, "cyclist": 0.2900,
+                           "average": 0.3508},
+    "multi_granular_lidar": {"vehicle": 0.3896, "pedestrian": 0.3820, "cyclist": 0.2997,
+                             "average": 0.3571},
+    "motion_aware_search": {"vehicle": 0.3919, "pedestrian": 0.3935, "cyclist": 0.3025,
+                            "average": 0.3626},
+}
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One named way of running Table III (module docstring)."""
+
+    name: str
+    train_scenes: int
+    test_scenes: int
+    epochs: int
+    seeds: tuple[int, ...]
+    preset: str = "small"
+    precision: str = "fp32"     # the small model runs faster in fp32 than under bf16 autocast
+    data_seed: int = 0
+    bootstrap_draws: int = 1000
+
+    def config(self, row: str, seed: int) -> MGTRConfig:
+        """The model and training config of one run."""
+        base = PRESETS[self.preset]()
+        train = replace(base.train, epochs=self.epochs, seed=seed)
+        return ablation(replace(base, train=train), row)
+
+    def fixed(self) -> dict:
+        """The fields every run of one output folder must share (all but the seeds)."""
+        return {k: v for k, v in asdict(self).items() if k != "seeds"}
+
+    def with_overrides(self, **changes) -> "Protocol":
+        """A copy with the given fields changed (``None`` values ignored); a changed protocol
+        keeps its name with a ``+custom`` suffix, so results never pass for the named one."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ValueError(f"protocol: no field {sorted(unknown)[0]!r}")
+        changes = {k: tuple(v) if k == "seeds" else v for k, v in changes.items()}
+        changed = {k for k, v in changes.items() if getattr(self, k) != v and k != "seeds"}
+        name = self.name if not changed or self.name.endswith("+custom") else \
+            f"{self.name}+custom"
+        return replace(self, name=name, **changes)
+
+
+PROTOCOLS = {
+    "quick": Protocol("quick", train_scenes=400, test_scenes=100, epochs=8, seeds=(0,)),
+    "laptop": Protocol("laptop", train_scenes=2000, test_scenes=500, epochs=6,
+                       seeds=(0, 1, 2)),
+}
+
+__all__ = ["ABLATION_ROWS", "PAPER_TABLE_III", "PROTOCOLS", "Protocol", "ROW_TITLES"]

@@ -1,0 +1,224 @@
+"""Table III machinery: weighted pooling and the bootstrap, the constant-velocity baseline, the
+LiDAR subsets, protocols, and the resumable runner end to end on the sample town."""
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+import pytest
+
+from mgtr_ref.metrics import check_inputs, compute_motion_metrics
+from mgtr_ref.metrics.bootstrap import check_paired, interval, scenario_draws
+from mgtr_ref.metrics.config import METRICS
+from mgtr_ref.metrics.motion_metrics import aggregate, group_statistics
+from mgtr_ref.metrics.synthetic import random_inputs
+
+ROOT = Path(__file__).resolve().parents[1]
+TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
+
+
+def _rows(arrays: dict, rows: np.ndarray) -> dict:
+    """The op inputs of the scenes ``rows`` (repeats allowed), each a scene of its own."""
+    out = {k: v[rows] for k, v in arrays.items()}
+    out["scenario_id"] = np.array([f"draw{i}" for i in range(len(rows))])
+    return out
+
+
+def test_weighted_pooling_equals_repeating_the_scenes():
+    """A bootstrap draw counts each scene as often as it was drawn: pooling the groups with
+    those weights gives exactly the metrics of the inputs with those scenes repeated."""
+    rng = np.random.default_rng(0)
+    arrays = random_inputs(rng, batch=6, agents=5, noise=2.0, predict=3)
+    stats = group_statistics(check_inputs(arrays))
+    assert aggregate(stats).values.keys() == set(METRICS)
+    plain = compute_motion_metrics(check_inputs(arrays))
+    for m in METRICS:                                        # weights of one: unchanged
+        np.testing.assert_array_equal(aggregate(stats).values[m], plain.values[m])
+    counts = np.array([2, 0, 1, 3, 0, 1])
+    repeated = compute_motion_metrics(check_inputs(_rows(arrays, np.repeat(np.arange(6),
+                                                                            counts))))
+    weighted = aggregate(stats, counts[stats.row])
+    for m in METRICS:
+        np.testing.assert_allclose(weighted.values[m], repeated.values[m], atol=1e-6,
+                                   err_msg=m)
+    np.testing.assert_array_equal(weighted.num_groups, repeated.num_groups)
+
+
+def test_bootstrap_interval_is_paired_and_covers_the_difference():
+    rng = np.random.default_rng(1)
+    arrays = random_inputs(rng, batch=20, agents=4, noise=1.0)
+    worse = dict(arrays, prediction_trajectory=arrays["prediction_trajectory"] + 1.5)
+    a, b = group_statistics(check_inputs(arrays)), group_statistics(check_inputs(worse))
+    check_paired(a, b)
+    draws = scenario_draws(20, 200, seed=0)
+    assert draws.shape == (200, 20) and (draws.sum(1) == 20).all()
+
+    def fde_gain(w):
+        return aggregate(b, w).average("minFDE") - aggregate(a, w).average("minFDE")
+    low, high = interval(fde_gain, a, draws)
+    point = fde_gain(np.ones(len(a.row), np.int64))
+    assert 0 < low <= point <= high                          # worse by a measured margin
+    other = group_statistics(check_inputs(random_inputs(rng, batch=20, agents=3)))
+    with pytest.raises(ValueError, match="different prediction groups"):
+        check_paired(a, other)
+
+
+def test_constant_velocity_follows_a_straight_agent(sample_scene):
+    from mgtr_ref.baselines import SPEED_FACTORS, constant_velocity
+    from mgtr_ref.metrics.evaluate import evaluate_predictions
+
+    scene = sample_scene
+    p = constant_velocity([scene])
+    assert p.trajectory.shape == (len(scene.tracks_to_predict), 6, 80, 2)
+    np.testing.assert_allclose(p.score.sum(1), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(SPEED_FACTORS[[0, -1]], [0.6, 1.4])
+    required = scene.tracks_to_predict[0].track_index
+    now = scene.tracks.states[required, scene.current_time_index]
+    mode = int(np.argmin(np.abs(SPEED_FACTORS - 1.0)))
+    expected = now[:2] + SPEED_FACTORS[mode] * now[7:9] * 8.0           # after 8 s
+    np.testing.assert_allclose(p.trajectory[0, mode, -1], expected, rtol=1e-5)
+    # An agent moving in a straight line at constant speed: the nearest factors (0.92 and
+    # 1.08) miss it by 8 % of the distance it travels, nothing more.
+    straight = replace(scene.tracks, states=scene.tracks.states.copy())
+    t = (np.arange(scene.num_steps) - scene.current_time_index) * 0.1
+    straight.states[required, :, 0] = now[0] + now[7] * t
+    straight.states[required, :, 1] = now[1] + now[8] * t
+    straight.valid[required] = True
+    one = replace(scene, tracks=straight, tracks_to_predict=scene.tracks_to_predict[:1])
+    metrics = evaluate_predictions([one], constant_velocity([one]))
+    speed = float(np.hypot(*now[7:9]))
+    assert speed > 1.0
+    np.testing.assert_allclose(metrics.values["minFDE"][0], 0.08 * speed * np.array([3, 5, 8]),
+                               rtol=1e-4)
+
+
+def test_subsets_pick_agents_where_lidar_matters():
+    from mgtr_ref.ablation.subsets import restrict, subset_tracks
+    from mgtr_ref.io import iter_scenarios
+    from mgtr_ref.scenario import ObjectType
+
+    scenes = list(iter_scenarios(TOWN))
+    tracks = [subset_tracks(s) for s in scenes]
+    for scene, chosen in zip(scenes, tracks, strict=True):
+        predicted = {r.track_index for r in scene.tracks_to_predict}
+        assert set(chosen["pedestrian_unmapped"]) <= predicted
+        types = scene.tracks.object_types
+        assert all(types[i] == ObjectType.PEDESTRIAN for i in chosen["pedestrian_unmapped"])
+        assert all(types[i] == ObjectType.VEHICLE for i in chosen["vehicle_construction"])
+    assert sum(len(c["pedestrian_unmapped"]) for c in tracks) > 0
+    assert sum(len(c["vehicle_construction"]) for c in tracks) > 0
+    kept = restrict(scenes, tracks, "vehicle_construction")
+    assert 0 < len(kept) <= len(scenes)
+    for scene in kept:
+        assert all(scene.tracks.object_types[r.track_index] == ObjectType.VEHICLE
+                   for r in scene.tracks_to_predict)
+    with pytest.raises(ValueError, match="subset must be one of"):
+        restrict(scenes, tracks, "cyclists")
+    # Without a sweep nothing can be seen: no agent qualifies.
+    assert subset_tracks(replace(scenes[0], lidar=None)) == {"pedestrian_unmapped": [],
+                                                            "vehicle_construction": []}
+
+
+def test_protocol_overrides_rename_and_configs_follow_rows():
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+
+    quick = PROTOCOLS["quick"]
+    assert quick.with_overrides(seeds=[3, 4]).name == "quick"
+    custom = quick.with_overrides(epochs=1, seeds=None)
+    assert custom.name == "quick+custom" and custom.epochs == 1
+    with pytest.raises(ValueError, match="no field"):
+        quick.with_overrides(colour="red")
+    base, full = quick.config("baseline", 0), quick.config("motion_aware_search", 7)
+    assert base.inputs.num_lidar_tokens == 0 and not base.encoder.use_lidar
+    assert base.inputs.context_search == "fixed_offset"
+    assert full.inputs.context_search == "motion_aware" and full.train.seed == 7
+    assert full.train.epochs == quick.epochs
+
+
+def _town_data(root: Path) -> Path:
+    """The 16 sample-town scenes as a train split and as a test split (a test of the
+    machinery, not of generalisation)."""
+    root.mkdir()
+    shutil.copy(TOWN, root / "train.tfrecord-00000-of-00001")
+    shutil.copy(TOWN, root / "test.tfrecord-00000-of-00001")
+    return root
+
+
+@pytest.fixture(scope="module")
+def ablation_run(tmp_path_factory):
+    """Two rows of a tiny protocol, trained and scored once for the tests below."""
+    from mgtr_ref.ablation.protocol import Protocol
+    from mgtr_ref.ablation.runner import run_ablation
+
+    tmp = tmp_path_factory.mktemp("ablation")
+    protocol = Protocol("test", train_scenes=12, test_scenes=3, epochs=1, seeds=(0,),
+                        preset="tiny", bootstrap_draws=20)
+    rows = ("baseline", "multi_granular_map")
+    data, out = _town_data(tmp / "data"), tmp / "out"
+    said = []
+    results = run_ablation(protocol, out, data=data, rows=rows, workers=0, say=said.append,
+                           command="mgtr-ref ablation (test)")
+    return protocol, rows, data, out, results, said
+
+
+def test_ablation_runs_scores_and_writes_results(ablation_run):
+    protocol, rows, data, out, results, said = ablation_run
+    for row in rows:
+        run = out / "runs" / f"{row}-seed0"
+        assert (run / "last.pt").exists() and (run / "test_predictions.npz").exists()
+        metrics = json.loads((run / "test_metrics.json").read_text())
+        assert set(metrics["average"]) == set(METRICS)
+    assert results["scenes"] == 3 and results["row_order"] == list(rows)
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["protocol"]["name"] == "test" and on_disk["meta"]["git_commit"]
+    first = on_disk["rows"]["baseline"]["mAP/average"]
+    assert first["std"] == 0.0 and len(first["values"]) == 1
+    diff = on_disk["differences"]["multi_granular_map"]["mAP/average"]
+    assert diff["mean"] == pytest.approx(on_disk["rows"]["multi_granular_map"]["mAP/average"]
+                                         ["mean"] - first["mean"])
+    assert set(on_disk["subsets"]) == {"pedestrian_unmapped", "vehicle_construction"}
+    assert "constant velocity" in (out / "results.md").read_text()
+    assert (out / "ablation.png").stat().st_size > 10_000
+    assert any("[1/2] baseline, seed 0: training" in line for line in said)
+
+
+def test_ablation_resumes_without_retraining(ablation_run):
+    """A second call trains nothing (finished runs are skipped) and gives the same results;
+    an unfinished run is resumed; another protocol in the same folder is refused."""
+    from mgtr_ref.ablation.runner import _train_mode, run_ablation
+    from mgtr_ref.training import load_checkpoint, save_checkpoint
+
+    protocol, rows, data, out, results, _ = ablation_run
+    said = []
+    with mock.patch("mgtr_ref.ablation.runner._train_command",
+                    side_effect=AssertionError("trained again")):
+        again = run_ablation(protocol, out, data=data, rows=rows, workers=0, say=said.append,
+                             command="mgtr-ref ablation (test)")
+    assert any("seed 0: trained" in line for line in said)
+    assert again["rows"] == results["rows"]
+    assert again["differences"] == json.loads(json.dumps(results["differences"]))
+    run = out / "runs" / "baseline-seed0"
+    model = load_checkpoint(run / "last.pt")
+    save_checkpoint(run / "unfinished.pt", model, [], 0, 2)
+    staged = out / "staged"
+    staged.mkdir()
+    shutil.copy(run / "unfinished.pt", staged / "last.pt")
+    assert _train_mode(staged) == "resume" and _train_mode(run) == "done"
+    (staged / "last.pt").unlink()
+    (staged / "metrics.jsonl").write_text("")
+    assert _train_mode(staged) == "overwrite" and _train_mode(out / "nowhere") == ""
+    with pytest.raises(ValueError, match="epochs = 1, not 2"):
+        run_ablation(replace(protocol, epochs=2), out, data=data, rows=rows, workers=0,
+                     say=said.append)
+
+
+def test_ablation_refuses_data_without_splits(tmp_path):
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.ablation.runner import run_ablation
+
+    (tmp_path / "data").mkdir()
+    shutil.copy(TOWN, tmp_path / "data" / "train.tfrecord-00000-of-00001")
+    with pytest.raises(ValueError, match="no test.tfrecord-\\* shards"):
+        run_ablation(PROTOCOLS["quick"], tmp_path / "out", data=tmp_path / "data")
