@@ -12,5 +12,10 @@ chapters:
   - file: notebooks/08_intention_goals_decoder
   - file: notebooks/09_gmm_losses_nms
   - file: notebooks/10_metrics
+  - file: notebooks/11_ablation
+  - file: notebooks/12_qualitative
+  - file: results/index
+    sections:
+      - file: results/quick/results
   - file: deviations
   - file: glossary

@@ -6,7 +6,8 @@
                    [--batch-size N] [--scenes N] [--seed S] [--device cuda]
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
                    [--checkpoint-every N] [--cache DIR] [--workers N]
-    mgtr-ref predict --checkpoint RUN_DIR/best.pt --data FILE --out P.npz [--png DIR]
+    mgtr-ref predict --checkpoint RUN_DIR/best.pt|pretrained --data FILE --out P.npz [--png DIR]
+    mgtr-ref demo --data data_samples/town --out DIR   the pretrained model vs constant velocity
     mgtr-ref preprocess --preset P [--ablation ROW ...|all] --data ... --cache DIR [--workers N]
     mgtr-ref plot-run RUN_DIR --out curves.png               loss and validation curves
 
@@ -158,9 +159,11 @@ def _predict(args) -> None:
 
     from mgtr_ref.runtime import configure_threads
 
+    from mgtr_ref.model.pretrained import checkpoint_path
+
     check_device(args.device)
     args.data = _data_files(args.data)
-    inputs = {"--data": args.data, "--checkpoint": args.checkpoint}
+    inputs = {"--data": args.data, "--checkpoint": checkpoint_path(args.checkpoint)}
     check_output_file("--out", args.out)
     refuse_overwriting_inputs({"--out": args.out}, inputs)
     configure_threads()
@@ -188,6 +191,31 @@ def _predict(args) -> None:
             save_scenario_png(scenario, Path(args.png) / f"{scenario.scenario_id}.png",
                               predictions=shown)
         print(f"wrote {len(scenarios)} picture(s) to {args.png}")
+
+
+def _demo(args) -> None:
+    import time
+
+    from mgtr_ref.demo import comparison_table, demo
+    from mgtr_ref.model.pretrained import checkpoint_path
+    from mgtr_ref.runtime import configure_threads
+    from mgtr_ref.training import load_checkpoint, read_all
+
+    tic = time.perf_counter()
+    args.data = _data_files(args.data)
+    refuse_overwriting_inputs({"--out": Path(args.out) / "predictions.npz"},
+                              {"--data": args.data,
+                               "--checkpoint": checkpoint_path(args.checkpoint)})
+    configure_threads()
+    model = load_checkpoint(args.checkpoint)
+    scenarios = read_all(args.data)
+    results = demo(model, scenarios, args.out, args.pictures)
+    agents = sum(len(s.tracks_to_predict) for s in scenarios)
+    print(f"{len(scenarios)} scene(s), {agents} agent(s) to predict, official WOMD metrics "
+          f"(averages over types and 3/5/8 s):")
+    print(comparison_table(results))
+    print(f"wrote {min(args.pictures, len(scenarios))} picture(s) and predictions.npz to "
+          f"{args.out} in {time.perf_counter() - tic:.0f} s")
 
 
 def _preprocess(args) -> None:
@@ -221,8 +249,8 @@ def _plot_run(args) -> None:
 
 
 def add_commands(sub) -> None:
-    """Register ``goals``, ``describe``, ``train``, ``predict``, ``preprocess`` and
-    ``plot-run``."""
+    """Register ``goals``, ``describe``, ``train``, ``predict``, ``demo``, ``preprocess``
+    and ``plot-run``."""
     from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS
 
     goals = sub.add_parser("goals", help="K-means intention goals from a training split")
@@ -271,7 +299,8 @@ def add_commands(sub) -> None:
                            help="worker processes for preprocessing and the DataLoader "
                            "(default 0: in the main one)")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
-    pred.add_argument("--checkpoint", required=True)
+    pred.add_argument("--checkpoint", required=True,
+                      help="a train checkpoint, or 'pretrained' (the shipped model)")
     pred.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
     pred.add_argument("--out", required=True, help="predictions .npz to write")
     pred.add_argument("--png", help="directory for one picture per scenario")
@@ -279,6 +308,15 @@ def add_commands(sub) -> None:
     pred.add_argument("--precision", choices=PRECISIONS, default="auto",
                       help="bf16 autocast where native (auto), or force fp32 / bf16")
     pred.set_defaults(run=_predict)
+    show = sub.add_parser("demo", help="the pretrained model on scenes, against constant "
+                          "velocity, with pictures")
+    show.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
+    show.add_argument("--out", required=True, help="folder for the pictures and predictions")
+    show.add_argument("--checkpoint", default="pretrained",
+                      help="a train checkpoint (default: the shipped pretrained model)")
+    show.add_argument("--pictures", type=nonnegative_int, default=4,
+                      help="scenes to draw (default 4)")
+    show.set_defaults(run=_demo)
     pre = sub.add_parser("preprocess", help="fill the sample cache that train reads")
     pre.add_argument("--preset", choices=sorted(PRESETS), default="tiny")
     pre.add_argument("--ablation", nargs="+", choices=(*ABLATION_ROWS, "all"),

@@ -57,6 +57,16 @@ class Predictions:
             return self.trajectory
         return self.trajectory[:, :, 4::5]  # 10 Hz steps 5, 10, ..., 80 (track 15 ... 90)
 
+    def of_scenarios(self, scenarios) -> "Predictions":
+        """The rows of these scenarios only (``Scenario`` objects or ids): the evaluator
+        refuses predictions for scenes it is not given, so a part of the scenes is scored
+        with the matching part of the predictions."""
+        ids = [getattr(s, "scenario_id", s) for s in scenarios]
+        keep = np.isin(self.scenario_id, ids)
+        return Predictions(self.scenario_id[keep], self.track_id[keep], self.trajectory[keep],
+                           self.score[keep], track_index=None if self.track_index is None
+                           else self.track_index[keep])
+
     def save(self, path) -> Path:
         """Write the ``.npz`` file atomically (a failure leaves any existing file intact)."""
         path = Path(path)

@@ -94,7 +94,11 @@ def save_checkpoint(path: Path, model: MGTR, history: list[dict], epoch: int,
 
 
 def load_checkpoint(path, device: str = "cpu") -> MGTR:
-    """The model of a checkpoint written by ``train`` (refuses pickled objects)."""
+    """The model of a checkpoint written by ``train`` (refuses pickled objects);
+    ``"pretrained"``: the shipped weights (``mgtr_ref.model.pretrained``)."""
+    from mgtr_ref.model.pretrained import checkpoint_path
+
+    path = checkpoint_path(path)
     try:  # mmap: tensors are mapped from the file, so a crafted size cannot allocate memory
         state = torch.load(path, map_location=device, weights_only=True, mmap=True)
     except Exception as exc:  # noqa: BLE001 (torch raises several kinds)

@@ -159,6 +159,21 @@ def scene_extent(scenario: Scenario, t: int, margin: float = 15.0) -> tuple[floa
     return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
 
 
+def target_extent(scenario: Scenario, predictions: dict | None = None,
+                  margin: float = 10.0) -> tuple[float, ...]:
+    """(xmin, xmax, ymin, ymax): a square around the tracks to predict, their whole valid
+    paths and any predicted trajectories (``draw_predictions``' dict), ``margin`` m wider:
+    the zoom at which six modes per agent stay legible."""
+    tracks = scenario.tracks
+    keep = [r.track_index for r in scenario.tracks_to_predict] or [scenario.sdc_track_index]
+    parts = [tracks.states[keep][tracks.valid[keep]][:, :2]]
+    parts += [np.asarray(t).reshape(-1, 2) for t, _ in (predictions or {}).values()]
+    xy = np.concatenate(parts)
+    lo, hi = xy.min(0), xy.max(0)
+    centre, half = (lo + hi) / 2, float(max((hi - lo).max() / 2 + margin, 20.0))
+    return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
+
+
 def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
                   lidar: bool = True, predictions: dict | None = None,
                   extent: tuple[float, ...] | None = None, legend: bool = True):

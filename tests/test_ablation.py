@@ -159,7 +159,7 @@ def ablation_run(tmp_path_factory):
     data, out = _town_data(tmp / "data"), tmp / "out"
     said = []
     results = run_ablation(protocol, out, data=data, rows=rows, workers=0, say=said.append,
-                           command="mgtr-ref ablation (test)")
+                           command="mgtr-ref ablation (test)", progress=False)
     return protocol, rows, data, out, results, said
 
 
@@ -182,6 +182,7 @@ def test_ablation_runs_scores_and_writes_results(ablation_run):
     assert "constant velocity" in (out / "results.md").read_text()
     assert (out / "ablation.png").stat().st_size > 10_000
     assert any("[1/2] baseline, seed 0: training" in line for line in said)
+    assert "trained 1 epoch(s)" in (out / "logs" / "baseline-seed0.log").read_text()
 
 
 def test_ablation_resumes_without_retraining(ablation_run):
@@ -212,6 +213,25 @@ def test_ablation_resumes_without_retraining(ablation_run):
     with pytest.raises(ValueError, match="epochs = 1, not 2"):
         run_ablation(replace(protocol, epochs=2), out, data=data, rows=rows, workers=0,
                      say=said.append)
+
+
+def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.ablation.runner import _train_command
+
+    quick = PROTOCOLS["quick"]
+    one = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
+                         tmp_path / "cache", "cpu", 1, "")
+    assert one[1:4] == ["-m", "mgtr_ref.cli", "train"] and "torch.distributed.run" not in one
+    for flag, value in (("--seed", "1"), ("--epochs", str(quick.epochs)),
+                        ("--scenes", str(quick.train_scenes)), ("--ablation", "baseline"),
+                        ("--precision", "fp32"), ("--device", "cpu")):
+        assert one[one.index(flag) + 1] == value
+    two = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
+                         tmp_path / "cache", "cuda", 2, "resume")
+    assert two[1:6] == ["-m", "torch.distributed.run", "--nproc_per_node=2", "-m",
+                        "mgtr_ref.cli"]
+    assert two[two.index("--device") + 1] == "cuda" and two[-1] == "--resume"
 
 
 def test_ablation_refuses_data_without_splits(tmp_path):

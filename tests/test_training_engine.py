@@ -13,6 +13,7 @@ from mgtr_ref.training import (SampleDataset, _Run, epoch_batches, load_checkpoi
                                read_all, train)
 
 SAMPLES = "data_samples/handmade_intersection.tfrecord"
+TOWN = "data_samples/town/samples.tfrecord-00000-of-00001"
 
 
 def _weights(path):
@@ -217,6 +218,25 @@ def test_batch_size_flag_overrides_the_preset(tmp_path):
     state = torch.load(run / "last.pt", weights_only=True)
     assert state["config"]["train"]["batch_size"] == 5
     assert state["step"] == 3                                           # 12 samples: 5, 5, 2
+
+
+def test_scenes_and_seed_flags_pick_the_data_and_the_weights(tmp_path, capsys):
+    """--scenes trains on the first N scenes only (and refuses more than there are); --seed
+    replaces the preset's seed, so another seed gives other weights."""
+    runs = {}
+    for seed in (0, 5):
+        run = tmp_path / f"seed{seed}"
+        assert main(["train", "--preset", "tiny", "--data", TOWN, "--out", str(run),
+                     "--epochs", "1", "--scenes", "6", "--seed", str(seed)]) == 0
+        state = torch.load(run / "last.pt", weights_only=True)
+        assert state["config"]["train"]["seed"] == seed
+        runs[seed] = state["state_dict"]
+    assert "data: 6 scene(s)" in capsys.readouterr().out
+    assert not torch.equal(runs[0]["decoder.reg_heads.0.0.weight"],
+                           runs[5]["decoder.reg_heads.0.0.weight"])
+    assert main(["train", "--preset", "tiny", "--data", TOWN, "--out",
+                 str(tmp_path / "more"), "--scenes", "99"]) == 2
+    assert "16 scene(s), fewer than the 99 asked for" in capsys.readouterr().err
 
 
 def test_preprocessing_workers_fill_the_cache_as_one_process_does(tmp_path):

@@ -5,8 +5,8 @@ A protocol fixes everything an ablation number depends on except the row and the
 ==========  =====  ======  =====  ======  =====  =========================================
 protocol    train  test    model  epochs  seeds  for
 ==========  =====  ======  =====  ======  =====  =========================================
-``quick``   400    100     small  8       0      a class or a first look (~25 min, 2 cores)
-``laptop``  see ``PROTOCOLS``     small          the committed results (``book/results``)
+``quick``   400    100     small  8       0      a class or a first look (~30 min, 2 cores)
+``laptop``  1,200  500     small  6       0 1 2  the committed results (~3 h, 2 cores)
 ==========  =====  ======  =====  ======  =====  =========================================
 
 Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scenes`` of the
@@ -84,7 +84,7 @@ class Protocol:
 
 PROTOCOLS = {
     "quick": Protocol("quick", train_scenes=400, test_scenes=100, epochs=8, seeds=(0,)),
-    "laptop": Protocol("laptop", train_scenes=2000, test_scenes=500, epochs=6,
+    "laptop": Protocol("laptop", train_scenes=1200, test_scenes=500, epochs=6,
                        seeds=(0, 1, 2)),
 }
 

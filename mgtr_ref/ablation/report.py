@@ -14,11 +14,17 @@ from pathlib import Path
 NAMES = {"mAP": "mAP", "SoftmAP": "soft mAP", "minADE": "minADE", "minFDE": "minFDE",
          "MissRate": "MR"}
 TYPE_COLUMNS = ("vehicle", "pedestrian", "cyclist", "average")
+SHORT = {"baseline": "baseline", "multi_granular_map": "+ multi-gran.\nmap",
+         "multi_granular_lidar": "+ multi-gran.\nLiDAR",
+         "motion_aware_search": "+ motion-aware\nsearch"}
 
 
 def _cell(stat: dict | None, digits: int = 4) -> str:
+    """mean ± std over seeds; the mean alone with one seed (its spread is unknown, not 0)."""
     if not stat or stat.get("mean") is None:
         return "–"
+    if len([v for v in stat["values"] if v is not None]) < 2:
+        return f"{stat['mean']:.{digits}f}"
     return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
 
@@ -27,6 +33,8 @@ def _number(value, digits: int = 4) -> str:
 
 
 def _difference(d: dict, digits: int = 4) -> str:
+    if d.get("mean") is None:
+        return "–"
     ci = d.get("ci95")
     interval = f" [{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]" if ci else ""
     clear = " *" if ci and (ci[0] > 0 or ci[1] < 0) else ""
@@ -35,7 +43,9 @@ def _difference(d: dict, digits: int = 4) -> str:
 
 def _row_tables(table: dict, titles: dict, rows: list, lines: list) -> None:
     seeds = len(next(iter(table["rows"].values()))["mAP/average"]["values"])
-    lines += [f"mAP, mean ± std over {seeds} seed(s):", "",
+    spread = (f"mean ± std over {seeds} seeds" if seeds > 1 else
+              "one seed: the seeds' spread is not measured")
+    lines += [f"mAP, {spread}:", "",
               "| | " + " | ".join(c.title() for c in TYPE_COLUMNS) + " |",
               "|---" * (len(TYPE_COLUMNS) + 1) + "|"]
     base = table["baseline"]["mAP"]
@@ -52,8 +62,9 @@ def _row_tables(table: dict, titles: dict, rows: list, lines: list) -> None:
         cells = [_cell(table["rows"][row][f"{m}/average"], 3) for m in NAMES]
         lines.append(f"| {titles[row]} | " + " | ".join(cells) + " |")
     lines += ["", "Each row minus the previous one (mean over seeds, 95 % scenario-bootstrap "
-              "interval; positive mAP and negative errors are improvements; * where the "
-              "interval excludes 0):", "",
+              "interval over the test scenes; positive mAP and negative errors are improvements; * "
+              "where the interval excludes 0, which speaks to the test scenes' noise only, not "
+              "to the seeds'):", "",
               "| | mAP | pedestrian mAP | soft mAP | minFDE | MR |", "|---|---|---|---|---|---|"]
     for row in rows[1:]:
         d = table["differences"][row]
@@ -108,26 +119,30 @@ def plot_results(results: dict, path) -> Path:
     for ax, column in zip(axes[:2], ("average", "pedestrian"), strict=True):
         stats = [results["rows"][row][f"mAP/{column}"] for row in rows]
         means = [s["mean"] if s["mean"] is not None else np.nan for s in stats]
-        ax.bar(x, means, yerr=[s["std"] for s in stats], color="#4c72b0", alpha=0.75,
-               capsize=5, label="mean ± std over seeds")
+        several = len(stats[0]["values"]) > 1
+        ax.bar(x, means, yerr=[s["std"] for s in stats] if several else None,
+               color="#4c72b0", alpha=0.75, capsize=5,
+               label="mean ± std over seeds" if several else "one seed")
         for i, s in enumerate(stats):
             seeds = [v for v in s["values"] if v is not None]
-            ax.plot(np.full(len(seeds), i), seeds, "o", color="k", ms=4,
-                    label="one seed" if i == 0 else None)
+            if several:
+                ax.plot(np.full(len(seeds), i), seeds, "o", color="k", ms=4,
+                        label="each seed" if i == 0 else None)
         base = results["baseline"]["mAP"][column]
         if base is not None:
             ax.axhline(base, color="#c44e52", ls="--", label="constant velocity")
         ax.set_title(f"ours: {column} mAP ({results['protocol']['name']}, "
                      f"{results['scenes']} test scenes)", fontsize=10)
         ax.set_ylabel("mAP")
-        ax.legend(fontsize=8, loc="lower right")
+        ax.set_ylim(0, 1.3 * np.nanmax([*means, base or 0]))
+        ax.legend(fontsize=8, loc="upper left", ncol=2)
     for column, marker in (("average", "o-"), ("pedestrian", "s--")):
         axes[2].plot(x, [results["paper"][row][column] for row in rows], marker, label=column)
     axes[2].set_title("paper, Table III (WOMD-LiDAR val)", fontsize=10)
     axes[2].set_ylabel("mAP")
     axes[2].legend(fontsize=8)
     for ax in axes:
-        ax.set_xticks(x, [titles[row].replace("+ ", "+\n") for row in rows], fontsize=8)
+        ax.set_xticks(x, [SHORT.get(row, titles[row]) for row in rows], fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

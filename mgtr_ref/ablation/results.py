@@ -101,7 +101,7 @@ def _evaluate(runs: dict, scenarios) -> dict:
     """{run: (values, group statistics)} on these scenes; the statistics paired."""
     out = {}
     for run, predictions in runs.items():
-        inputs = scenario_inputs(scenarios, predictions)
+        inputs = scenario_inputs(scenarios, predictions.of_scenarios(scenarios))
         stats = group_statistics(inputs)
         out[run] = (_values(aggregate(stats)), stats)
     first = next(iter(out.values()))[1]

@@ -8,6 +8,8 @@ The output folder holds::
     OUT/runs/<row>-seed<S>/      a ``mgtr-ref train`` run directory, plus
                                  test_predictions.npz and test_metrics.json once scored
     OUT/runs/constant_velocity/  the baseline's test_predictions.npz and test_metrics.json
+    OUT/logs/<row>-seed<S>.log   each training's output (with ``progress=False`` only)
+    OUT/timings.jsonl            wall time of every step, over all sessions
     OUT/results.json, results.md, ablation.png      (``mgtr_ref.ablation.results``)
 
 Each step is skipped when its output is there, so the command resumes after any stop: a run
@@ -34,6 +36,7 @@ from mgtr_ref.utils import atomic_file
 
 BASELINE = "constant_velocity"
 SPLITS = ("train", "test")
+CHECKPOINT_EVERY = 100   # steps: a stopped run loses at most this many (~40 s of `small`)
 
 
 def record_timing(out: Path, step: str, seconds: float) -> None:
@@ -113,7 +116,7 @@ def ensure_data(protocol: Protocol, data: Path | None, out: Path, workers: int,
 
 
 def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, workers: int,
-                out: Path, say) -> None:
+                out: Path, say, progress: bool = True) -> None:
     """Fill the cache for every row's inputs (rows that share inputs share entries), in
     ``workers`` processes, before any training: the trainings then read it with none."""
     from mgtr_ref.inputs.sample import SampleCache
@@ -128,7 +131,7 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
         tic = time.perf_counter()
         for files, limit, split in ((train_files, protocol.train_scenes, "train"),
                                     (test_files, protocol.test_scenes, "test")):
-            entries, _, _ = prepare(files, SampleCache(cache, inputs), progress=True,
+            entries, _, _ = prepare(files, SampleCache(cache, inputs), progress=progress,
                                     desc=f"{row} {split}", limit=limit, workers=workers)
             if len(entries) < limit:
                 raise ValueError(f"{files[0].parent}: {len(entries)} {split} scene(s), the "
@@ -147,7 +150,7 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
                "--seed", str(seed), "--epochs", str(protocol.epochs),
                "--scenes", str(protocol.train_scenes), "--precision", protocol.precision,
                "--device", device, "--cache", str(cache), "--out", str(run_dir),
-               "--data", *map(str, train_files)]
+               "--checkpoint-every", str(CHECKPOINT_EVERY), "--data", *map(str, train_files)]
     return command + ([f"--{mode}"] if mode else [])
 
 
@@ -193,10 +196,12 @@ def _scored(run_dir: Path) -> bool:
 
 
 def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device: str = "cpu",
-                 nproc: int = 1, workers: int = 2, say=print, command: str | None = None
-                 ) -> dict:
+                 nproc: int = 1, workers: int = 2, say=print, command: str | None = None,
+                 progress: bool = True) -> dict:
     """Train, score and summarise every (row, seed) of ``protocol`` into ``out`` (module
-    docstring); returns the results (``mgtr_ref.ablation.results.summarise``)."""
+    docstring); returns the results (``mgtr_ref.ablation.results.summarise``).
+    ``progress=False``: no progress bars, and each training's output goes to
+    ``out/logs/<run>.log`` instead of this process's terminal."""
     from mgtr_ref.ablation.results import write_results
     from mgtr_ref.baselines import constant_velocity
     from mgtr_ref.inputs.sample import SampleCache
@@ -209,15 +214,15 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
     data = ensure_data(protocol, Path(data) if data is not None else None, out, workers, say)
     train_files, test_files = split_files(data, "train"), split_files(data, "test")
     cache = out / "cache"
-    _preprocess(protocol, rows, train_files, test_files, cache, workers, out, say)
+    _preprocess(protocol, rows, train_files, test_files, cache, workers, out, say, progress)
     runs = [(row, seed) for seed in protocol.seeds for row in rows]
     durations: list[float] = []
     for n, (row, seed) in enumerate(runs, 1):
         run_dir = out / "runs" / run_name(row, seed)
         mode = _train_mode(run_dir)
         left = len(runs) - n + 1
-        eta = (f", about {sum(durations) / len(durations) * left / 60:.0f} min left"
-               if durations else "")
+        minutes = sum(durations) / len(durations) * left / 60 if durations else 0.0
+        eta = f", about {minutes:.0f} min left" if minutes >= 1 else ""
         if mode == "done":
             say(f"[{n}/{len(runs)}] {row}, seed {seed}: trained")
             continue
@@ -230,10 +235,17 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
         command = _train_command(protocol, row, seed, train_files, run_dir, cache, device,
                                  nproc, mode)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        done = subprocess.run(command, env=env)
+        if progress:
+            done = subprocess.run(command, env=env)
+        else:
+            log = out / "logs" / f"{run_name(row, seed)}.log"
+            log.parent.mkdir(exist_ok=True)
+            with open(log, "ab") as fh:
+                done = subprocess.run(command, env=env, stdout=fh, stderr=subprocess.STDOUT)
         if done.returncode:
+            where = "" if progress else f" (its output: {out / 'logs'})"
             raise RuntimeError(f"training {run_name(row, seed)} failed (exit "
-                               f"{done.returncode}): {' '.join(command)}")
+                               f"{done.returncode}){where}: {' '.join(command)}")
         durations.append(time.perf_counter() - tic)
         record_timing(out, f"train {run_name(row, seed)}", durations[-1])
     for row in rows:                                     # score, one test set per row

@@ -1,0 +1,46 @@
+"""The shipped pretrained model and the first command a newcomer runs (``mgtr-ref demo``)."""
+import hashlib
+
+import numpy as np
+
+from mgtr_ref.cli import main
+from mgtr_ref.model.pretrained import SHIPPED, checkpoint_path, provenance
+from mgtr_ref.training import load_checkpoint
+
+TOWN = "data_samples/town/samples.tfrecord-00000-of-00001"
+
+
+def test_shipped_weights_are_small_finished_and_what_their_provenance_says():
+    for name, row in (("pretrained", "motion_aware_search"), ("pretrained-baseline",
+                                                              "baseline")):
+        path = checkpoint_path(name)
+        assert path == SHIPPED[name] and path.stat().st_size < 10e6
+        about = provenance(name)
+        assert about["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+        assert about["row"] == row and about["protocol"]["preset"] == "small"
+        model = load_checkpoint(name)
+        assert model.checkpoint_info["finished"]
+        assert model.config.inputs.context_search == ("motion_aware" if row ==
+                                                      "motion_aware_search" else "fixed_offset")
+        assert "optimizer" not in __import__("torch").load(path, weights_only=True)
+        # Held-out test towns: it beats constant velocity on mAP and minFDE.
+        test, cv = about["test_metrics"], about["constant_velocity_test_metrics"]
+        assert test["mAP"] > cv["mAP"] and test["minFDE"] < cv["minFDE"]
+
+
+def test_demo_scores_the_sample_town_against_constant_velocity(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--data", TOWN, "--out", str(out), "--pictures", "1"]) == 0
+    text = capsys.readouterr().out
+    lines = {line.split("  ")[0]: line.split() for line in text.splitlines()
+             if line.startswith(("MGTR", "constant"))}
+    model = [float(v) for v in lines["MGTR (pretrained)"][2:7]]
+    base = [float(v) for v in lines["constant velocity"][2:7]]
+    assert model[0] > base[0] and model[3] < base[3]       # mAP up, minFDE down
+    assert len(list(out.glob("*.png"))) == 1 and (out / "predictions.npz").exists()
+    assert main(["predict", "--checkpoint", "pretrained", "--data", TOWN, "--out",
+                 str(tmp_path / "p.npz")]) == 0
+    saved = np.load(tmp_path / "p.npz")
+    assert saved["trajectory"].shape[1:] == (6, 80, 2)
+    assert main(["predict", "--checkpoint", "nowhere.pt", "--data", TOWN, "--out",
+                 str(tmp_path / "q.npz")]) == 2
