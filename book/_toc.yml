@@ -18,4 +18,6 @@ chapters:
     sections:
       - file: results/quick/results
   - file: deviations
+  - file: reference
+  - file: womd_metrics
   - file: glossary

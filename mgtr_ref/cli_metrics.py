@@ -5,8 +5,8 @@
     mgtr-ref submit --predictions P.npz --account NAME --method NAME --out FILE.binproto
 
 ``metrics --json`` prints ``{metric: {"TYPE_VEHICLE_5": value, ...}}`` for minADE, minFDE,
-MissRate, OverlapRate and mAP (what ``shared/tools/womd_oracle/oracle.py`` prints for the
-official op: -1 where a type has no objects), plus SoftmAP. ``evaluate --json`` prints the same
+MissRate, OverlapRate and mAP (the official op's outputs, in the layout of the golden
+fixtures: -1 where a type has no objects), plus SoftmAP. ``evaluate --json`` prints the same
 object with an ``"average"`` entry (metric -> mean over the type x horizon values of the types
 that have objects). Without ``--json`` both print a table. ``evaluate`` scores the scenarios the
 predictions name; scenarios of the data without predictions are listed on stderr.

@@ -1,7 +1,7 @@
 """Configuration of the model inputs (paper Sec. III-A): polylines, LiDAR voxels, context search.
 
 Every number the paper states is the default here, with the section it comes from; where the
-paper is silent, the choice is MTR's (``shared/specs/mtr_reference_notes.md``) or our own, and
+paper is silent, the choice is MTR's (``book/reference.md``, section 6) or our own, and
 is listed in ``book/deviations.md``. Presets are plain functions: ``paper()`` holds the paper's
 values, ``laptop()`` and ``tiny()`` smaller ones for CPU training and for tests.
 

@@ -3,7 +3,7 @@
 The Waymo Open Motion Dataset stores each scene as a ``Scenario`` protocol-buffer message
 (``scenario.proto`` and ``map.proto`` of the official repository). We do not depend on
 TensorFlow or on the official generated code: the tables below restate the *public field
-numbers* (see ``shared/specs/womd_metrics_and_format.md``, section 8) and are turned into
+numbers* (see ``book/reference.md``, sections 3-5) and are turned into
 message classes of the ``protobuf`` package at import time.
 
 Three schemas live here, with one message of our own:

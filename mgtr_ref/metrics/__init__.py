@@ -5,7 +5,8 @@
     print(result.table())
 
 ``evaluate_predictions`` scores the project's own predictions (``mgtr_ref.predictions``) on
-scenarios. The specification is ``shared/specs/womd_metrics_and_format.md``.
+scenarios. The specification is ``book/womd_metrics.md``; "spec N" in the docstrings of
+this package names its sections.
 """
 from mgtr_ref.metrics.config import CHALLENGE, METRICS, MetricsConfig, TrajectoryType
 from mgtr_ref.metrics.inputs import (MetricsInputError, MetricsInputs, check_inputs,

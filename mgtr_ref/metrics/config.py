@@ -3,7 +3,7 @@
 The paper reports minADE, minFDE, miss rate and mAP "on the WOMD-LiDAR val set" (Sec. IV,
 Tables I-III), i.e. with the official Waymo evaluator under its challenge configuration
 (``GetChallengeConfig`` of ``metrics/motion_metrics.cc``; every value is restated in
-``shared/specs/womd_metrics_and_format.md``, section 1). All float fields of that config are
+``book/womd_metrics.md``, section 1). All float fields of that config are
 protobuf ``float``: we keep their float32 values, widened to double, as the evaluator does.
 
 Index conventions (10 Hz ground truth, 2 Hz predictions)::

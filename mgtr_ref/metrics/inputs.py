@@ -1,7 +1,8 @@
 """The evaluator's input arrays, checked: the contract of ``compute_motion_metrics``.
 
 The official op (``py_metrics_ops.motion_metrics``) takes one batch row per scenario; the same
-arrays, under the same names, are the ``.npz`` layout of ``shared/tools/womd_oracle/oracle.py``
+arrays, under the same names, are the ``.npz`` layout of the golden-fixture script
+(``tests/fixtures/metrics/make_fixtures.py``, which runs the official op on them)
 and of ``mgtr-ref metrics``::
 
     prediction_trajectory                 (B, M, K, N, 16, 2) float  M groups, K joint modes,

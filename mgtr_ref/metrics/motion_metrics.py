@@ -2,7 +2,7 @@
 
 The paper evaluates with the official WOMD motion metrics ("with mAP as the major evaluation
 metric", Sec. IV-A). This module re-derives them in NumPy from the specification in
-``shared/specs/womd_metrics_and_format.md`` (sections 2-7) and is tested against the official op
+``book/womd_metrics.md`` (sections 2-7) and is tested against the official op
 on golden fixtures (``tests/fixtures/metrics``). Notation: ``G`` prediction groups (one per agent
 to predict), ``K`` joint predictions per group (at most 6 are scored), ``N`` agents per group
 (1 for single-agent prediction), ``S`` = 16 prediction steps at 2 Hz, ``s`` a measurement step

@@ -2,7 +2,7 @@
 
 Defaults are the paper's values where it states them (6 layers, k = 32 neighbours, Sec. IV-B)
 and MTR's where it does not (d = 256, 8 heads, FFN 1024, dropout 0.1, polyline encoder sizes;
-``shared/specs/mtr_reference_notes.md`` 2.2-2.3). ``paper()`` returns them; ``laptop()`` and
+``book/reference.md``, section 6). ``paper()`` returns them; ``laptop()`` and
 ``tiny()`` are smaller for CPU training and tests.
 
 Deviations from the paper: see ``book/deviations.md`` (MTR's values where the paper is silent).

@@ -1,6 +1,6 @@
 """A SUMO network as a WOMD map: lane centres, road lines, road edges, crosswalks, stop signs.
 
-WOMD's map is vector features (``shared/specs/womd_metrics_and_format.md`` section 8); we make
+WOMD's map is vector features (``book/reference.md`` section 3); we make
 them from the SUMO network the way an HD map describes a road:
 
 * **Lane centres** for every lane a vehicle or bicycle may use (bike-only lanes are

@@ -1,0 +1,31 @@
+"""The repository stands on its own: its docstrings and book never send a reader to files
+outside it, and every section of the metrics specification they cite exists in the book."""
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _texts():
+    for folder, pattern in (("mgtr_ref", "*.py"), ("book", "*.md"), ("notebooks", "*.py")):
+        for path in sorted((ROOT / folder).rglob(pattern)):
+            if "_build" not in path.parts:
+                yield path, path.read_text()
+
+
+def test_nothing_points_outside_the_repository():
+    """Only the licensed real data may be read from ../shared (tests and notebooks skip
+    without it); specifications and tools there are not part of what users get."""
+    offenders = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p, text in _texts()
+                 for m in re.finditer(r"shared/(specs|tools|paper)\S*", text)]
+    assert not offenders, offenders
+
+
+def test_every_cited_spec_section_is_in_the_book():
+    book = (ROOT / "book" / "womd_metrics.md").read_text()
+    headings = set(re.findall(r"^#{2,3} (\d+(?:\.\d+)?)\.? ", book, re.M))
+    cited = set()
+    for path in (ROOT / "mgtr_ref" / "metrics").glob("*.py"):
+        cited |= set(re.findall(r"spec(?: section)? (\d+(?:\.\d+)?)", path.read_text()))
+    assert cited, "the metrics docstrings cite the specification's sections"
+    assert cited <= headings, sorted(cited - headings)
