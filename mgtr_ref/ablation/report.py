@@ -80,7 +80,9 @@ def results_markdown(results: dict) -> str:
         results["row_order"], results["titles"]
     lines = [f"# Table III, protocol `{p['name']}`", "",
              f"- command: `{meta['command']}`",
-             f"- git commit: `{meta['git_commit']}`, {meta['date']}",
+             f"- git commit: `{meta['git_commit']}`, {meta['date']}"
+             + (f" (steps run at {', '.join(f'`{c[:12]}`' for c in meta['step_commits'])})"
+                if meta.get("step_commits") else ""),
              f"- machine: {meta['cpu']}, {meta['cores']} core(s)"
              + (f", GPU {meta['gpu']}" if meta.get("gpu") else "")
              + f"; torch {meta['torch']}, precision {meta['precision']}",

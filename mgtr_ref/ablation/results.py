@@ -137,7 +137,7 @@ def summarise(out: Path, protocol: Protocol, rows, scenarios, say=print) -> dict
     return result
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
@@ -192,13 +192,15 @@ def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=Non
 
     if scenarios is None:
         scenarios = _first(iter_scenarios, test_files, protocol.test_scenes)
+    seconds, commits = read_timings(out)
     results = {"protocol": {**protocol.fixed(), "seeds": list(protocol.seeds)},
                "row_order": list(rows),
                "meta": {"command": command or " ".join(["mgtr-ref", *sys.argv[1:]]),
-                        "git_commit": _git_commit(), "date": time.strftime("%Y-%m-%d"),
+                        "git_commit": git_commit(), "step_commits": commits,
+                        "date": time.strftime("%Y-%m-%d"),
                         **machine(), "precision": protocol.precision,
                         "threads": int(os.environ.get("OMP_NUM_THREADS", 0)) or None,
-                        "wall_minutes": round(read_timings(out) / 60, 1)},
+                        "wall_minutes": round(seconds / 60, 1)},
                "paper": PAPER_TABLE_III, "titles": ROW_TITLES,
                **summarise(out, protocol, rows, scenarios, say)}
     results = _clean(results)

@@ -40,20 +40,28 @@ CHECKPOINT_EVERY = 100   # steps: a stopped run loses at most this many (~40 s o
 
 
 def record_timing(out: Path, step: str, seconds: float) -> None:
-    """Append one step's wall time to ``out/timings.jsonl`` (summed over sessions)."""
+    """Append one step's wall time and the package's git commit to ``out/timings.jsonl``
+    (summed over sessions; the results list every commit that did a step)."""
+    from mgtr_ref.ablation.results import git_commit
+
     with open(out / "timings.jsonl", "a") as fh:
-        fh.write(json.dumps({"step": step, "seconds": round(seconds, 1)}) + "\n")
+        fh.write(json.dumps({"step": step, "seconds": round(seconds, 1),
+                             "git_commit": git_commit()}) + "\n")
 
 
-def read_timings(out: Path) -> float:
-    """Seconds of every step recorded in ``out/timings.jsonl`` (a torn last line skipped)."""
-    path, total = Path(out) / "timings.jsonl", 0.0
+def read_timings(out: Path) -> tuple[float, list[str]]:
+    """Seconds of every step recorded in ``out/timings.jsonl`` and the git commits that did
+    them (a torn last line skipped)."""
+    path, total, commits = Path(out) / "timings.jsonl", 0.0, []
     for line in path.read_text().splitlines() if path.exists() else []:
         try:
-            total += float(json.loads(line)["seconds"])
+            record = json.loads(line)
+            total += float(record["seconds"])
         except (ValueError, KeyError, TypeError):
             continue
-    return total
+        if record.get("git_commit") and record["git_commit"] not in commits:
+            commits.append(record["git_commit"])
+    return total, commits
 
 
 def run_name(row: str, seed: int) -> str:
