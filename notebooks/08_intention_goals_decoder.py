@@ -22,8 +22,8 @@
 # adopting K-means clustering algorithm on endpoints of ground truth trajectories for different
 # types of agents. Each intention goal represents an implicit motion mode, which can be modeled
 # as a learnable positional embedding." Each decoder layer then runs self-attention among the
-# $K$ queries (Eq. 4, content starting at zero), cross-attention to the context tokens chosen
-# by $\gamma = \eta \cup \theta$ (Eqs. 5-6), and GMM heads; "the endpoints of predicted
+# $K$ queries (Eq. 5, content starting at zero), cross-attention to the context tokens chosen
+# by $\gamma = \eta \cup \theta$ (Eqs. 6-7), and GMM heads (Eq. 8); "the endpoints of predicted
 # trajectories will be used for positional embedding in the next decoder layer".
 
 # %%
@@ -94,7 +94,7 @@ from mgtr_ref.model.decoder import DecoderLayer, MGTRDecoder
 print(inspect.getsource(DecoderLayer.forward))
 
 # %% [markdown]
-# ## The keys γ of each query (Eq. 6)
+# ## The keys γ of each query (Eq. 7)
 # γ is a *set* of encoder tokens, kept as a boolean mask over all $N$ of them, so no token can
 # count twice: every agent token (the target's own among them), and, for map tokens and for
 # LiDAR tokens separately, the union of θ (the tokens nearest the motion-aware search centre,

@@ -1,7 +1,7 @@
 """Masked scaled dot-product attention: the one attention function of the encoder and decoder.
 
 Every attention in MGTR (the local self-attention of Eq. 3, its dense reference, and the
-decoder's cross-attention of Eq. 5) is the same computation over a set of allowed keys:
+decoder's cross-attention of Eq. 6) is the same computation over a set of allowed keys:
 
 .. math::
     \\mathrm{Attn}(Q, K, V; \\mathcal A)_i = \\sum_{j \\in \\mathcal A_i}

@@ -5,14 +5,14 @@ type. Query content starts at zero, ``F_d^0 = 0``; its position is the goal at t
 and, afterwards, the endpoint predicted for that mode by the previous layer. Each of the
 ``num_layers`` layers does:
 
-1. **Self-attention among the K queries** (Eq. 4): ``Q = K = F_d + PE, V = F_d``.
-2. **Cross-attention to context** (Eq. 5): ``Q = F_I + PE``, ``K = V = γ(F_e) + PE(γ(F_e))``
+1. **Self-attention among the K queries** (Eq. 5): ``Q = K = F_d + PE, V = F_d``.
+2. **Cross-attention to context** (Eq. 6): ``Q = F_I + PE``, ``K = V = γ(F_e) + PE(γ(F_e))``
    over the encoder's tokens. The keys of each query (``context_keys``) are a set, kept as a
    boolean mask over the ``N`` encoder tokens, so that no token can be counted twice:
 
    * **every agent token** (future-aware, the target's own included), as MTR's decoder
      attends to all agents;
-   * for map tokens and, separately, for LiDAR tokens, the union (Eq. 6) of
+   * for map tokens and, separately, for LiDAR tokens, the union (Eq. 7) of
      ``θ``, the motion-aware search: the ``num_motion_*_tokens`` tokens of that kind nearest to
      the agent's search centre ``τ v`` (its frame), shared by all queries, and
      ``η``, the trajectory-aware search: for each query the ``num_trajectory_*_tokens``
@@ -22,7 +22,7 @@ and, afterwards, the endpoint predicted for that mode by the previous layer. Eac
    Each kind has its own budget, so adding LiDAR tokens adds context instead of pushing map
    and agent tokens out of a shared one.
 3. A feed-forward fusion of the query with the target agent's token (as MTR), post-norm.
-4. **GMM heads** (Eq. 7): ``p = MLP(F_d) ∈ R^K`` and ``T_target ∈ R^{K×T×7}``:
+4. **GMM heads** (Eq. 8): ``p = MLP(F_d) ∈ R^K`` and ``T_target ∈ R^{K×T×7}``:
    ``μx, μy, log σx, log σy, ρ, vx, vy`` per step, in the agent's frame. The means are
    **anchored** on the query position ``q`` (the goal, then the previous endpoint):
 
@@ -38,7 +38,7 @@ layer is supervised on its own (deep supervision) and refines an anchor it does 
 Deviations from the paper (``book/deviations.md``): the target-token fusion in step 3 and the
 all-agents keys follow MTR; the search sizes are MTR's for the map (256 + 128) and ours for
 LiDAR; the paper gives no numbers. The first layer has no self-attention: its queries'
-content is zero (``F_d^0 = 0``), so Eq. (4) would attend over zero values and add only a
+content is zero (``F_d^0 = 0``), so Eq. (5) would attend over zero values and add only a
 constant. One width ``C_dec = C`` (MTR: 512). The anchored means (the paper and MTR regress
 ``μ`` directly; a direct head did not fit its own training scenes, ``tests/test_overfit.py``)
 and the detached query positions (MTR keeps their gradient) are ours.
@@ -92,7 +92,7 @@ class DecoderOutput:
 
 def nearest_to_points(token_xy, token_mask, points, count: int) -> torch.Tensor:
     """Membership mask of the ``count`` valid tokens nearest to any of ``points``: θ and η
-    of Eq. (6).
+    of Eq. (7).
 
     token_xy (B, N, 2), token_mask (B, N), points (B, Q, W, 2) -> (B, Q, N) bool."""
     b, q, w, _ = points.shape
@@ -112,7 +112,7 @@ def _logit_head(d: int) -> nn.Sequential:
 
 
 class DecoderLayer(nn.Module):
-    """Eqs. (4)-(5) and the fusion of one decoder layer (module docstring, steps 1-3)."""
+    """Eqs. (5)-(6) and the fusion of one decoder layer (module docstring, steps 1-3)."""
 
     def __init__(self, d: int, heads: int, ffn: int, dropout: float, first: bool = False):
         super().__init__()
@@ -136,13 +136,13 @@ class DecoderLayer(nn.Module):
         return self.cross_o(merge_heads(out))
 
     def forward(self, content, query_pe, context, keys, target_token):
-        if self.self_attn is None:   # first layer: F_d^0 = 0, so V = 0 and Eq. (4) adds nothing
+        if self.self_attn is None:   # first layer: F_d^0 = 0, so V = 0 and Eq. (5) adds nothing
             f_i = content
         else:
-            x = content + query_pe                                          # Eq. (4)
+            x = content + query_pe                                          # Eq. (5)
             attended, _ = self.self_attn(x, x, content, need_weights=False)
             f_i = self.norms[0](content + self.drop(attended))
-        cross = self.cross_attention(f_i + query_pe, context, keys)         # Eq. (5)
+        cross = self.cross_attention(f_i + query_pe, context, keys)         # Eq. (6)
         f_c = self.norms[1](f_i + self.drop(cross))
         fused = self.fuse(torch.cat([f_c, target_token[:, None].expand_as(f_c)], -1))
         return self.norms[2](f_c + self.drop(fused))
@@ -195,7 +195,7 @@ class MGTRDecoder(nn.Module):
             theta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], centre[:, None, None],
                                       n_theta)                                # (B, 1, n)
             eta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], path, n_eta)  # (B, K, n)
-            parts.append(theta | eta)                                        # Eq. (6)
+            parts.append(theta | eta)                                        # Eq. (7)
         return torch.cat(parts, -1)                                          # (B, K, N)
 
     def forward(self, enc: EncoderOutput, target_types, target_velocity) -> DecoderOutput:

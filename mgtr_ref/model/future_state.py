@@ -1,4 +1,4 @@
-"""Future state enhancement (paper Sec. III-B.2): every agent's future, predicted and re-encoded.
+"""Future state enhancement (paper Sec. III-B.2, Eq. 4): every agent's future, predicted and fused.
 
 After the encoder, an MLP predicts an ``T = 80``-step future of position and velocity for
 every agent from its token,
