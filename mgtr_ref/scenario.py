@@ -6,8 +6,9 @@ steps) plus a LiDAR sweep. This module holds such a scene in memory; ``mgtr_ref.
 writes it, ``mgtr_ref.viz`` draws it.
 
 Symbols used in shapes (defined once here):
-``A`` tracks (agents), ``T`` time steps (91 in WOMD), ``N`` points of one polyline or sweep,
-``S`` traffic-signal lane states summed over all steps.
+``A`` tracks (agents), ``L`` time steps of the scene (91 in WOMD; ``T`` is kept for the
+paper's 80 future steps), ``N`` points of one polyline or sweep, ``S`` traffic-signal lane
+states summed over all steps.
 
 Deviations from the paper: none. Deviation from WOMD: the LiDAR sweep is a labelled point
 cloud (``LidarSweep``), not WOMD-LiDAR's compressed range images (see ``book/deviations.md``).
@@ -116,13 +117,13 @@ class Tracks:
 
     ids:          (A,) int32, WOMD track ids.
     object_types: (A,) int32, ``ObjectType`` values.
-    states:       (A, T, 9) float64, columns ``STATE_FIELDS``; x, y, z in metres (world frame),
+    states:       (A, L, 9) float64, columns ``STATE_FIELDS``; x, y, z in metres (world frame),
                   box sizes in metres, heading in radians (CCW from +x), velocities in m/s.
                   Invalid steps hold whatever the file holds (WOMD: zeros; tf.Example: -1).
                   WOMD stores x, y, z as doubles and the rest as floats, so the columns from
                   ``length`` on are rounded to float32 values here: a write then a read gives
                   back exactly the same numbers.
-    valid:        (A, T) bool.
+    valid:        (A, L) bool.
     """
     ids: np.ndarray
     object_types: np.ndarray
@@ -135,7 +136,7 @@ class Tracks:
         assert self.states.ndim == 3 and self.states.shape[0] == num_agents, self.states.shape
         assert self.states.shape[2] == len(STATE_FIELDS), self.states.shape
         assert self.valid.shape == self.states.shape[:2], (self.valid.shape, self.states.shape)
-        self.states = np.array(self.states, np.float64)  # own copy, (A, T, 9)
+        self.states = np.array(self.states, np.float64)  # own copy, (A, L, 9)
         self.states[..., 3:] = self.states[..., 3:].astype(np.float32)  # WOMD float fields
         self.valid = np.asarray(self.valid, bool)
 
@@ -143,7 +144,7 @@ class Tracks:
         return len(self.ids)
 
     def field(self, name: str) -> np.ndarray:
-        """One column of ``states`` by name, e.g. ``tracks.field("heading")`` -> (A, T)."""
+        """One column of ``states`` by name, e.g. ``tracks.field("heading")`` -> (A, L)."""
         return self.states[..., STATE_FIELDS.index(name)]
 
 
@@ -304,7 +305,7 @@ class RequiredPrediction:
 class Scenario:
     """One WOMD scene. See the module docstring for the shape letters.
 
-    timestamps_seconds: (T,) float64.
+    timestamps_seconds: (L,) float64.
     objects_of_interest: (I,) int32 track **ids** (WOMD's interactive pair).
     compressed_lidar_frames: number of WOMD-LiDAR range-image frames found in the file (their
         contents are not decoded).

@@ -20,8 +20,8 @@
 # map, and in which file format. Everything later in this course (polylines, tokens, the
 # encoder, the decoder, the metrics) reads the container built here.
 #
-# **The paper's setting.** A scene lasts 9.1 s at 10 Hz: $T = 91$ steps, of which the first
-# 11 (indices 0..10, "now" is index 10) are the *history* $T_h$ and the last 80 (8 s) are the
+# **The paper's setting.** A scene lasts 9.1 s at 10 Hz: $L = 91$ steps, of which the first
+# 11 (indices 0..10, "now" is index 10) are the *history* $T_h$ and the last $T = 80$ (8 s) are the
 # *future* to predict. The map is a set of vector features (lane centres, road lines, road
 # edges, crosswalks, ...), each a polyline of points about 0.5 m apart.
 #
@@ -29,8 +29,8 @@
 #
 # | array | shape | meaning |
 # |---|---|---|
-# | `tracks.states` | $(A, T, 9)$ | $x, y, z$, length, width, height, heading, $v_x, v_y$ of $A$ agents |
-# | `tracks.valid` | $(A, T)$ | whether the agent was observed at that step |
+# | `tracks.states` | $(A, L, 9)$ | $x, y, z$, length, width, height, heading, $v_x, v_y$ of $A$ agents |
+# | `tracks.valid` | $(A, L)$ | whether the agent was observed at that step |
 # | `LaneCenter.polyline` | $(N, 3)$ | points of one lane centre |
 # | `signals.stop_point` | $(S, 3)$ | traffic-signal lane states, all steps flattened |
 # | `lidar.points` | $(N, 4)$ | $x, y, z$, intensity of one sweep (sensor frame) |
@@ -161,7 +161,7 @@ plt.show()
 #
 # ## Summary
 # * A scene is 91 steps at 10 Hz: 11 of history (index 10 is now) and 80 to predict.
-# * `Scenario` holds tracks $(A, T, 9)$ with validity, typed map features, traffic-signal
+# * `Scenario` holds tracks $(A, L, 9)$ with validity, typed map features, traffic-signal
 #   states and an optional LiDAR sweep.
 # * `mgtr_ref.io` reads and writes WOMD TFRecords without TensorFlow, checks every CRC, and
 #   round-trips exactly.

@@ -33,7 +33,7 @@ def check_finite(scenario: Scenario) -> None:
     state of a valid track step, a map point, a LiDAR point or its pose (invalid steps are
     WOMD padding and may hold anything)."""
     tracks = scenario.tracks
-    states = np.where(tracks.valid[..., None], tracks.states, 0.0)                # (A, T, 9)
+    states = np.where(tracks.valid[..., None], tracks.states, 0.0)                # (A, L, 9)
     bad = _first_bad(states)
     if bad is not None:
         a, t, c = bad

@@ -50,7 +50,7 @@ def decode_scenario(data: bytes) -> Scenario:
     tracks = _decode_tracks(msg)
     scenario = Scenario(
         scenario_id=msg.scenario_id,
-        timestamps_seconds=np.array(msg.timestamps_seconds, np.float64),  # (T,)
+        timestamps_seconds=np.array(msg.timestamps_seconds, np.float64),  # (L,)
         current_time_index=msg.current_time_index,
         tracks=tracks,
         sdc_track_index=msg.sdc_track_index,

@@ -76,14 +76,14 @@ def _decode_tf_example(data: bytes) -> Scenario:
         parts = [column(f"state/{part}/{field}") for part in _PARTS]
         return np.concatenate([p.reshape(rows, -1) for p in parts], axis=1)
 
-    valid_all = steps("valid") > 0  # (128, T)
+    valid_all = steps("valid") > 0  # (128, L)
     keep = np.flatnonzero(valid_all.any(axis=1))  # (A,) rows that are ever valid
     renumber = {int(row): i for i, row in enumerate(keep)}
     states = np.stack([steps(k) for k in _STATE_KEYS], axis=-1)[keep].astype(np.float64)
     tracks = Tracks(ids=ids[keep].astype(np.int32),
                     object_types=column("state/type")[keep].astype(np.int32),
-                    states=states, valid=valid_all[keep])  # states: (A, T, 9)
-    micros = steps("timestamp_micros").max(axis=0)  # (T,) per step, over agents
+                    states=states, valid=valid_all[keep])  # states: (A, L, 9)
+    micros = steps("timestamp_micros").max(axis=0)  # (L,) per step, over agents
     difficulty = column("state/difficulty_level")  # (128,)
     to_predict = [RequiredPrediction(renumber[int(r)], int(difficulty[r]))
                   for r in np.flatnonzero(column("state/tracks_to_predict") > 0) if r in renumber]
