@@ -57,7 +57,9 @@ print("tokens (B, N, C):", tuple(tokens.shape), " real tokens in sample 0:", int
 # %% [markdown]
 # ## κ: the k nearest tokens
 # Found once per sample (3-D distance between token positions, the token itself included) and
-# reused by every layer. Padded tokens are never neighbours.
+# reused by every layer. Padded tokens are never neighbours. This notebook runs the `laptop`
+# preset, which keeps $k = 16$ of the paper's 32 to fit 2 CPU cores (`model.config.paper()`
+# has 32); the maths is the same for any $k$.
 
 # %%
 from mgtr_ref.model.local_attention import knn

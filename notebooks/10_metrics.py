@@ -271,7 +271,8 @@ plt.show()
 # * The evaluator scores 2 Hz points; 10 Hz predictions are subsampled (`traj[:, :, 4::5]`).
 # * Statistics are pooled over all agents of a type in all scenes, not averaged per scene.
 # * The miss box lives in the ground truth's heading frame and halves for slow agents.
-# * mAP averages AP over up to 7 trajectory-type buckets; only the best-scored match counts.
+# * mAP averages AP over up to 7 trajectory-type buckets (the 8 types, right U-turns counted
+#   with right turns); only the best-scored match counts.
 # * mAP compares scores across agents: calibration changes it, minADE and MR do not see it.
 #
 # ## Exercises
