@@ -6,7 +6,9 @@ metrics beside constant velocity's, and pictures with the LiDAR, the map and the
 ``demo(model, scenarios, out, pictures)`` predicts every track to predict, scores the model
 and the constant-velocity baseline (``mgtr_ref.baselines``) with the official metrics, writes
 ``out/<scenario>.png`` for the first ``pictures`` scenes (zoomed to the agents to predict) and
-``out/predictions.npz``, and returns the two results. Taught in notebook 12.
+``out/predictions.npz``, and returns the two results.
+
+Taught in notebook 12 (``notebooks/12_qualitative.ipynb``).
 
 Deviations from the paper: none (not part of the paper).
 """

@@ -16,6 +16,8 @@ matters and a renormalisation changes mAP (``notebooks/10_metrics``). ``save`` /
 uncompressed ``.npz`` with these arrays (``track_index`` only when known); ``load`` checks
 every shape and value and names the file and the array in its errors.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none (the paper does not describe file formats).
 """
 from __future__ import annotations

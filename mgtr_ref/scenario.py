@@ -10,6 +10,8 @@ Symbols used in shapes (defined once here):
 paper's 80 future steps), ``N`` points of one polyline or sweep, ``S`` traffic-signal lane
 states summed over all steps.
 
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
+
 Deviations from the paper: none. Deviation from WOMD: the LiDAR sweep is a labelled point
 cloud (``LidarSweep``), not WOMD-LiDAR's compressed range images (see ``book/deviations.md``).
 """

@@ -29,6 +29,8 @@
 ``predict_scenarios`` and ``predict_samples`` run a model and return the
 project's ``Predictions``.
 
+Taught in notebook 09 (``notebooks/09_gmm_losses_nms.ipynb``).
+
 Deviations from the paper: none in the loop (the schedule is Sec. IV-B's); batches count
 agents, not scenes (deviations table).
 """

@@ -5,6 +5,8 @@ type (the self-driving car in its own colour), each agent's history and, for the
 predict, the ground-truth future; traffic-signal states at the shown step; optionally the LiDAR
 sweep coloured by semantic class, and predicted modes with their probabilities.
 
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
+
 Deviations from the paper: none (figures only).
 """
 from __future__ import annotations

@@ -29,3 +29,16 @@ def test_every_cited_spec_section_is_in_the_book():
         cited |= set(re.findall(r"spec(?: section)? (\d+(?:\.\d+)?)", path.read_text()))
     assert cited, "the metrics docstrings cite the specification's sections"
     assert cited <= headings, sorted(cited - headings)
+
+
+def test_modules_name_the_notebooks_that_teach_them():
+    """'Taught in notebook NN (notebooks/NAME.ipynb)' names a notebook that exists, and every
+    notebook teaches at least one module."""
+    named = {}
+    for path in (ROOT / "mgtr_ref").rglob("*.py"):
+        for nb in re.findall(r"Taught in notebook \w+ \(``notebooks/([\w.]+\.ipynb)``\)",
+                             path.read_text()):
+            named.setdefault(nb, []).append(path.name)
+    notebooks = {p.name for p in (ROOT / "notebooks").glob("[0-9]*.ipynb")}
+    assert set(named) <= notebooks, sorted(set(named) - notebooks)
+    assert notebooks <= set(named), sorted(notebooks - set(named))

@@ -17,6 +17,8 @@ dropout and the batch order; the data stay the same). Every run is scored on the
 with the official metrics at its last epoch; there is no model selection on the test split.
 ``PAPER_TABLE_III`` holds the paper's numbers for comparison.
 
+Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
+
 Deviations from the paper: the paper trains on 20 % of WOMD-LiDAR with the full model for 30
 epochs and reports one run per row on the validation set; the protocols train a smaller model
 briefly on simulated scenes, repeat each row over seeds and score held-out test towns

@@ -11,6 +11,8 @@ draws for every run, so the interval is that of the paired difference). A differ
 interval excludes 0 *and* exceeds the seeds' spread is a measured effect; the others are not.
 The same tables on the two subsets of ``mgtr_ref.ablation.subsets``.
 
+Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
+
 Deviations from the paper: see ``mgtr_ref.ablation.protocol``.
 """
 from __future__ import annotations

@@ -19,6 +19,8 @@ kill left without a checkpoint starts again, and a scored run is not scored agai
 runs in a child process (``python -m mgtr_ref.cli train``, or ``torchrun`` with ``nproc`` > 1),
 whose progress bars pass through; the runner prints a line per run with the time left.
 
+Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
+
 Deviations from the paper: see ``mgtr_ref.ablation.protocol``.
 """
 from __future__ import annotations

@@ -13,6 +13,8 @@ ablation is scored on the same agents. ``restrict(scenarios, subset)`` returns t
 their ``tracks_to_predict`` cut down to a subset (scenes without one left out), ready for
 ``evaluate_predictions``.
 
+Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
+
 Deviations from the paper: the paper shows these cases (Fig. 3) but does not score them apart;
 the subsets and their thresholds are ours.
 """

@@ -23,6 +23,8 @@ valid history step are left out; the target agent is always index 0, the others 
 distance to it, up to ``max_agents``. The ground-truth future (80 steps of x, y, vx, vy, in the
 same frame) of every agent is kept for the future-state loss (Sec. III-B.2, III-D).
 
+Taught in notebook 03 (``notebooks/03_polylines.ipynb``).
+
 Deviations from the paper: the feature list follows MTR's (the paper says "position, velocity,
 3D bounding box size, heading angle, object type, etc."), with MTR's pedestrian one-hot typo
 fixed and validity as a feature (``book/deviations.md``).

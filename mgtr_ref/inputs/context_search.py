@@ -15,6 +15,8 @@ standing pedestrian searches around itself; a car at 20 m/s searches 80 m ahead.
 
 Distances are measured in the ground plane (x, y) between the centre and token positions.
 
+Taught in notebook 06 (``notebooks/06_motion_aware_context_search.ipynb``).
+
 Deviations from the paper: ``τ`` is our choice (``book/deviations.md``).
 """
 from __future__ import annotations

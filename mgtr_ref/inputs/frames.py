@@ -9,6 +9,8 @@ its current position and the x axis along its current heading ``h``::
 Heights are shifted by the agent's z only; headings are reduced by ``h``; velocities and
 directions are rotated without shifting.
 
+Taught in notebook 03 (``notebooks/03_polylines.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

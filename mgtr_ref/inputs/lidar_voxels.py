@@ -13,6 +13,8 @@ voxels in its ``f x f`` cells of length and width (the paper's "length and width
 voxel 0.8 m or 1.6 m"; ``f`` = 2, 4 on 0.4 m voxels); the height bins stay, and its centre is
 the mean of theirs. Its class slots are then the fractions of its children of each class.
 
+Taught in notebook 05 (``notebooks/05_lidar_voxel_pooling.ipynb``).
+
 Deviations from the paper: our own small extractor trained on simulated sweeps. Averaging runs
 over non-empty voxels only (dense pooling would average in empty space), in the sensor-aligned
 grid, whose pooled centres are then transformed by Γ (``book/deviations.md``, rows 15-16).

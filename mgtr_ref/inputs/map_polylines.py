@@ -22,6 +22,8 @@ agent's frame by ``in_frame``:
 
 The token position of a polyline is the mean of its valid points.
 
+Taught in notebook 04 (``notebooks/04_multi_granular_map.ipynb``).
+
 Deviations from the paper: the point features go beyond "positions, curvature, speed limit"
 with the type and the current traffic-signal state (MTR has the type but no signals).
 """

@@ -5,6 +5,8 @@
 
 Every reader is streaming (``iter_scenarios`` holds one record at a time). Errors name the file,
 the record index, its byte offset and, where it applies, the field.
+
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 """
 from mgtr_ref.io.tfrecord import RecordError, SkipReport, TFRecordWriter, iter_records
 from mgtr_ref.io.womd import (iter_scenarios, read_scenario, read_scenarios, scenario_files,

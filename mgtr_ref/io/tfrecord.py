@@ -11,6 +11,8 @@ record index and the byte offset where the record starts.
 The checksum comes from ``google-crc32c`` (Google's C implementation, hardware accelerated):
 a pure-Python CRC would run at a few MB/s, slower than parsing the scenes themselves.
 
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
+
 Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations

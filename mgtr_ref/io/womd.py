@@ -2,6 +2,8 @@
 
 A file's layout (``Scenario`` protos or the older ``tf.Example``) is detected from its first
 record, unless given. Deviations from the paper: none (not part of the paper).
+
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 """
 from __future__ import annotations
 

@@ -5,6 +5,8 @@ rest of the project relies on (consistent step counts, indices in range, at leas
 agent); ``encode_scenario`` is its exact inverse: doubles survive bit for bit, and the values
 WOMD stores as ``float`` are already float32 values in the container.
 
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
+
 Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations

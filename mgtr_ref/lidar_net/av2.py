@@ -11,6 +11,8 @@ x forward, z up) and intensities in [0, 1]: ``read_av2_sweep`` moves the origin 
 ``up_lidar`` position (the ego frame's axes are kept: the sensor is mounted level) and divides
 intensities by 255. No labels exist for these points.
 
+Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+
 Deviations from the paper: none (Argoverse 2 is not used by the paper; this is a check of the
 domain gap, see ``notebooks/05b_lidar_extractor``).
 """

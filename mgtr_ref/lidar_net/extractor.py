@@ -15,6 +15,8 @@ with ``f_v`` the segmentation network's last hidden layer, ``ell_v`` its class s
 Layout of the 57 columns (``FEATURE_SLICE``, ``CLASS_SLICE``, ``CENTRE_SLICE``): 0-31
 features, 32-53 one-hot of the predicted class (LidarClass 1-22 in order), 54-56 centre.
 
+Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+
 Deviations from the paper: our own small network trained on simulated sweeps instead of
 LidarMultiNet trained on the Waymo Open Dataset (``book/deviations.md``).
 """

@@ -19,6 +19,8 @@ LiDAR segmentation network. Ours is a pillar + height design that runs on a lapt
 
 Shapes: ``V`` voxels of all sweeps of a batch, ``B`` sweeps, ``C = 32`` channels.
 
+Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+
 Deviations from the paper: our own network (LidarMultiNet's weights are not available here),
 trained on simulated sweeps (``book/deviations.md``).
 """

@@ -17,6 +17,8 @@ their mean (mIoU) over the classes that occur. The best epoch's weights are writ
 the command, data and scores (also per voxel: the class each voxel's 57-d feature carries),
 as a weights-only checkpoint.
 
+Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+
 Deviations from the paper: simulated training data instead of Waymo's labelled sweeps.
 """
 from __future__ import annotations

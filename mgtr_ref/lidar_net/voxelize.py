@@ -29,6 +29,8 @@ A *pillar* is the column of voxels over one (x, y) cell. The grid is ``W x W`` p
 Labels (training): a voxel's label is the majority ``LidarClass`` of its points (UNDEFINED
 points do not vote); segmentation is scored per point, each point taking its voxel's class.
 
+Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+
 Deviations from the paper: our own small grid and statistics; LidarMultiNet's are not public
 in a form we can use (``book/deviations.md``).
 """

@@ -7,6 +7,8 @@
 ``evaluate_predictions`` scores the project's own predictions (``mgtr_ref.predictions``) on
 scenarios. The specification is ``book/womd_metrics.md``; "spec N" in the docstrings of
 this package names its sections.
+
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
 """
 from mgtr_ref.metrics.config import CHALLENGE, METRICS, MetricsConfig, TrajectoryType
 from mgtr_ref.metrics.inputs import (MetricsInputError, MetricsInputs, check_inputs,

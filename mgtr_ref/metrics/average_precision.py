@@ -18,6 +18,8 @@ bucket's ``num_gt``. Per bucket (spec section 5.4):
 Everything is vectorised over all samples of all buckets at once: one sort, segmented cumulative
 sums, and a segmented running maximum on integer ranks (exact, unlike adding float offsets).
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

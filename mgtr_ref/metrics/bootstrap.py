@@ -14,6 +14,8 @@ narrower than the two intervals side by side when the models err on the same sce
 
 Percentile intervals (2.5 % and 97.5 % of the draws for 95 %). Deviations from the paper:
 none (the paper reports no intervals).
+
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
 """
 from __future__ import annotations
 

@@ -10,6 +10,8 @@ We clip box ``P`` by the four half-planes of box ``Q`` (Sutherland-Hodgman) for 
 once, with a fixed capacity of 8 vertices (a rectangle clipped by a rectangle has at most 8),
 then take the shoelace area. A cheap centre-distance test skips pairs that cannot touch.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none. A box with a negative length or width (tf.Example files store
 -1 for invalid states) is treated like one with the absolute size, as the evaluator's corner
 formula does.

@@ -12,6 +12,8 @@ Choices where the op has none (it scores whatever arrays it gets):
   ``tracks_to_predict``).
 * With more than 6 modes, the 6 highest-scored are kept (the op would keep the first 6 by index).
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

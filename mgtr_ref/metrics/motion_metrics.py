@@ -25,6 +25,8 @@ another object's ground-truth box at some step up to ``s``.
 Every statistic is pooled over all groups of all scenarios (no per-scenario means). A type with
 no groups reports -1, as the op does.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

@@ -7,6 +7,8 @@ overlaps if, at any step ``i <= s``, that box intersects the ground-truth box of
 valid at the current step and at ``ts(i)``. Every group adds a sample: ground-truth validity of
 the agent itself is not required.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

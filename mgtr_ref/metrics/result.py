@@ -5,6 +5,8 @@
 reports it. Papers and the leaderboard report the unweighted mean of the 9 type x horizon values
 (spec section 7); ``average`` computes it over the types that have objects, never counting -1.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

@@ -19,6 +19,8 @@ last valid state among indices 11..90::
 
 A track invalid at the current step, or with no valid future state, has no type.
 
+Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
+
 Deviations from the paper: none.
 """
 from __future__ import annotations

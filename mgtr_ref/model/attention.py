@@ -16,6 +16,8 @@ without context stay zero. Heads are split off the channel axis before the call
 Shape letters: ``Q`` queries, ``S`` keys, ``h`` heads, ``d_h`` channels per head, ``...`` any
 leading axes (batch, heads, chunks).
 
+Taught in notebook 07 (``notebooks/07_local_attention_encoder.ipynb``).
+
 Deviations from the paper: none (standard multi-head attention, Vaswani et al. 2017).
 """
 from __future__ import annotations

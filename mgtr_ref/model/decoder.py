@@ -35,6 +35,8 @@ The query positional embedding is learned: an MLP of the sine encoding of the qu
 The query position and the path of ``η`` come from the previous layer **detached**: each
 layer is supervised on its own (deep supervision) and refines an anchor it does not move.
 
+Taught in notebook 08 (``notebooks/08_intention_goals_decoder.ipynb``).
+
 Deviations from the paper (``book/deviations.md``): the target-token fusion in step 3 and the
 all-agents keys follow MTR; the search sizes are MTR's for the map (256 + 128) and ours for
 LiDAR; the paper gives no numbers. The first layer has no self-attention: its queries'

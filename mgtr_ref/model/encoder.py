@@ -11,6 +11,8 @@
 Shape letters: ``B`` samples, ``A`` agents, ``M`` map tokens, ``L`` LiDAR tokens,
 ``N = A + M + L``, ``C`` = ``d_model``, ``T`` future steps.
 
+Taught in notebook 07 (``notebooks/07_local_attention_encoder.ipynb``).
+
 Deviations from the paper: none beyond its parts'.
 """
 from __future__ import annotations

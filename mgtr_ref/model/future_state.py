@@ -11,6 +11,8 @@ token by an MLP, giving the future-aware agent token the decoder reads. ``future
 is the L1 auxiliary loss against the ground truth (Sec. III-D): summed over the valid steps of
 each agent, averaged over agents (MTR's normalisation of its dense future loss).
 
+Taught in notebook 07 (``notebooks/07_local_attention_encoder.ipynb``).
+
 Deviations from the paper: the fusion replaces the agent token by MLP([F_A, F_future]), as in
 MTR; the paper says "fused" without the form. The loss is the paper's L1 (MTR uses a one-mode
 GMM NLL plus L1 on velocity), with MTR's sum over steps.

@@ -8,6 +8,8 @@ remain, the most probable suppressed candidates fill the list (as MTR). The 6 pr
 are renormalised to sum to 1, and the means ``μ`` are moved from the agent's frame back to the
 world frame.
 
+Taught in notebook 09 (``notebooks/09_gmm_losses_nms.ipynb``).
+
 Deviations from the paper: renormalising the 6 probabilities (MTR does it in its evaluation
 script); the threshold (2.5 m, MTR's) is a config field per agent type (UNSET and OTHER
 use the vehicle radius, as they use the vehicle goals: ``goal_type_index``).

@@ -13,6 +13,8 @@ the endpoints of all types that lie farthest from them, and a warning says so; w
 ``K`` distinct endpoints overall it is an error. Goals never repeat: two equal goals would make
 two queries that no loss can tell apart.
 
+Taught in notebook 08 (``notebooks/08_intention_goals_decoder.ipynb``).
+
 Deviations from the paper: the fallback for types with fewer than ``K`` endpoints (ours).
 """
 from __future__ import annotations

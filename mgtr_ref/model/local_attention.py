@@ -30,6 +30,8 @@ are never attended to and stay zero.
 the kNN sets it must equal the local layer (tested); with ``allowed=None`` it is global
 masked attention (the benchmark's dense baseline).
 
+Taught in notebook 07 (``notebooks/07_local_attention_encoder.ipynb``).
+
 Deviations from the paper: MTR's k = 16 becomes the paper's k = 32; all else as MTR.
 """
 from __future__ import annotations

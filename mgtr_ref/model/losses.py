@@ -29,6 +29,8 @@ network's own early, random outputs). ``assignment="best_mode"`` picks the mode 
 trajectory has the smallest mean error, per layer. Every layer is supervised (deep supervision),
 the layer losses averaged (as MTR; the sum would weigh the decoder 6 times the auxiliary loss).
 
+Taught in notebook 09 (``notebooks/09_gmm_losses_nms.ipynb``).
+
 Deviations from the paper: the weights and clipping are MTR's; we keep the ``log 2π`` constant,
 so the GMM term is a true NLL (MTR drops it).
 """

@@ -17,6 +17,8 @@ makes the output independent of the order of the points.
 second MLP's first layer once per polyline; ``PolylineEncoder.reference`` is the plain
 computation, kept for tests and benchmarks.
 
+Taught in notebook 03 (``notebooks/03_polylines.ipynb``).
+
 Deviations from the paper: LayerNorm instead of MTR's BatchNorm in the MLPs, so that a
 sample's tokens never depend on the other samples of its batch or on padding
 (``book/deviations.md``).

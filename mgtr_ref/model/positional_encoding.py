@@ -8,6 +8,8 @@ MTR's (DAB-DETR style): each coordinate ``u`` in metres gives ``d/2`` channels
 
 and the encoding is ``[PE(y), PE(x)]`` (``d`` channels).
 
+Taught in notebook 07 (``notebooks/07_local_attention_encoder.ipynb``).
+
 Deviations from the paper: the paper gives no formula; this is MTR's (``book/deviations.md``).
 """
 from __future__ import annotations

@@ -10,6 +10,8 @@ beside constant velocity's on held-out towns. Our data is simulated, so, unlike 
 on WOMD, these can be shipped. ``export(run_checkpoint, provenance)`` writes both files from a
 training run's ``last.pt`` (the optimiser and RNG states left out).
 
+Taught in notebook 12 (``notebooks/12_qualitative.ipynb``).
+
 Deviations from the paper: the paper ships no weights; these are the ``small`` preset's
 (deviation 44), not the paper's model.
 """

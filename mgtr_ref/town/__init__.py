@@ -10,4 +10,6 @@ zones). The modules, in pipeline order:
 * ``world``: the 3-D world a LiDAR sees; ``lidar``: the ray-cast roof LiDAR;
 * ``scenes``: 9.1 s WOMD scenarios around a self-driving car;
 * ``simulate``: all of it, in parallel, as ``mgtr-ref simulate``; ``stats``: realism figures.
+
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
 """

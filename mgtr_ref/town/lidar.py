@@ -14,6 +14,8 @@ Each ray returns its **first hit** (physical occlusion) among
 Range noise is Gaussian (2 cm); intensity depends on the class (lane markers and signs are
 bright). Points are returned in the sensor frame, with the pose, as a ``LidarSweep``.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: simulated sweeps with true labels (``book/deviations.md``).
 """
 from __future__ import annotations

@@ -9,6 +9,8 @@ connections included). ``random_town(rng, name)`` draws varied specs.
 
 Everything is seeded: the same spec gives the same network, byte for byte.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (the paper uses real WOMD scenes; see ``book/deviations.md``).
 """
 from __future__ import annotations

@@ -9,6 +9,8 @@ vehicles, pedestrians and cyclists, preferring those whose motion is interesting
 changes and strong speed changes over plain cruising or standing). The map is every feature
 within ``map_radius`` of the self-driving car; signal states are written for every step.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (simulated data; see ``book/deviations.md``).
 """
 from __future__ import annotations

@@ -11,6 +11,8 @@ The output directory gets ``<split>.tfrecord-00000-of-000NN`` shards and ``manif
 town SUMO cannot simulate is skipped, named with its error on stderr and in the manifest
 (``skipped_towns``), and the next town takes its place: the scene count is always met.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviations.md``).
 """
 from __future__ import annotations

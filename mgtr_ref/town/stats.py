@@ -7,6 +7,8 @@ ground that LiDAR shows as walkable (sidewalks, footpaths, plazas) but the map d
 ``red_light_entries(log, table, features)``: vehicles entering a junction against a red.
 ``lane_changes(log)``: lane changes per passage on roads with works, and elsewhere.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (data checks).
 """
 from __future__ import annotations

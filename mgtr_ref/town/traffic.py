@@ -12,6 +12,8 @@ The result is a ``TrafficLog``: every agent's state at every step in the world f
 centre, size, heading counter-clockwise from +x, velocity), and every traffic light's state
 string per step. SUMO reports a vehicle's *front* bumper and a compass angle; we convert.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (simulated data; see ``book/deviations.md``).
 """
 from __future__ import annotations

@@ -18,6 +18,8 @@ none of them): LiDAR sees them, the map does not. Every point list is resampled 
 ``SignalTable`` tells which junction lane each traffic-light link controls, to write
 ``dynamic_map_states`` from the simulation.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (see ``book/deviations.md`` for the simulated data).
 """
 from __future__ import annotations

@@ -13,6 +13,8 @@ zones"):
 
 Agents are added per scene (``lidar``). Everything is seeded.
 
+Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
+
 Deviations from the paper: none (simulated data; see ``book/deviations.md``).
 """
 from __future__ import annotations
