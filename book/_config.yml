@@ -8,3 +8,6 @@ exclude_patterns: ["notebooks/*.py", "notebooks/*.cfg", "_build"]
 sphinx:
   config:
     html_show_copyright: false
+    # MathJax 3.2.2 ships in _static/mathjax (tex-chtml, its fonts and TeX extensions;
+    # Apache-2.0, LICENSE beside it): the maths renders offline, with no CDN.
+    mathjax_path: mathjax/tex-chtml.js
