@@ -4,7 +4,7 @@ title: "mgtr_ref: MGTR, rebuilt section by section"
 author: the mgtr_ref developers
 execute:
   execute_notebooks: "off"   # show exactly the outputs that nbval validated
-exclude_patterns: ["notebooks/*.py", "notebooks/*.cfg", "_build"]
+exclude_patterns: ["notebooks/*.py", "notebooks/*.cfg", "_build", "teacher/*"]
 sphinx:
   config:
     html_show_copyright: false

@@ -135,7 +135,7 @@ print("map encoders:", len(encoder.map_encoders), " same weights?",
 #
 # ## Exercises
 # 1. Add a third granularity of 40 points to `InputConfig.map_polyline_points`. How many
-#    polylines does the scene now have?
+#    polylines does the scene now have? Check: `mgtr_ref.exercises.check("04.1", answer)`.
 # 2. Why is curvature computed from evenly resampled points rather than from the raw ones?
 # 3. The token position is the mean of a polyline's points. Where does it lie for a 10 m piece
 #    of a tight turn, and why might that matter for the context search of notebook 06?

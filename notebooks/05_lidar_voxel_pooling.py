@@ -170,7 +170,7 @@ print("their centres in the target's frame:\n", np.round(local[:, CENTRE_SLICE],
 #
 # ## Exercises
 # 1. How many pooled voxels would a third granularity of 3.2 m (`pool(out.keys, out.features,
-#    8)`) add for this sweep?
+#    8)`) add for this sweep? Check: `mgtr_ref.exercises.check("05.1", answer)`.
 # 2. Dense average pooling would count empty voxels as zeros. What would that do to the pooled
 #    centre of a cell that holds a single pole?
 # 3. The pooled class slots are fractions. Find the 1.6 m voxels whose largest fraction is

@@ -146,3 +146,4 @@ print(f"farthest kept {d[kept].max():.2f} m <= nearest dropped {d[dropped].min()
 # 2. A car waits at a red light (speed 0) but will drive 60 m in the next 8 s. Which search
 #    serves it better, and what could fix the weakness of the motion-aware one?
 # 3. Count how many of the pedestrian's kept map tokens are fine (10-point) polylines.
+#    Check: `mgtr_ref.exercises.check("06.3", answer)`.

@@ -280,7 +280,8 @@ plt.show()
 # 2. Make all six scores of every agent equal. What happens to mAP, and why (hint: ties put
 #    false positives first)?
 # 3. Find the speed at which a 2.5 m lateral error at 8 s starts to count as a hit.
+#    Check: `mgtr_ref.exercises.check("10.3", answer)`.
 # 4. Replace the per-agent rescaling of section 5 by a rescaling per *object type*. Does mAP
-#    change? (Buckets never mix types.)
+#    change? (Buckets never mix types.) Check: `mgtr_ref.exercises.check("10.4", True or False)`.
 # 5. Read `mgtr_ref/metrics/average_precision.py`: why are precisions compared as integer
 #    ranks in `_envelope_corners` rather than by adding an offset per bucket?

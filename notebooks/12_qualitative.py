@@ -169,7 +169,8 @@ for subset in ("pedestrian_unmapped", "vehicle_construction"):
 # **Exercises.**
 # 1. Draw the *median* case of each subset instead of the most different one. Does the picture
 #    still favour one model?
-# 2. Change `NEAR_WORKS` to 30 m and recount the vehicle subset: how sensitive is the subset to
+# 2. Recount the vehicle subset with `subset_tracks(scene, near_works=30.0)`: how sensitive is the subset to
 #    this choice, and what does that mean for comparing subset numbers across papers?
+#    Check your count: `mgtr_ref.exercises.check("12.2", answer)`.
 # 3. In Sec. 3, switch the LiDAR off in the drawing (`lidar=False`): which of the full model's
 #    modes would you have called wrong without seeing the points?

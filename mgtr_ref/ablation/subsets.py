@@ -33,8 +33,10 @@ NEAR_WORKS = 15.0   # m from a construction-cone point
 SUBSETS = ("pedestrian_unmapped", "vehicle_construction")
 
 
-def subset_tracks(scenario: Scenario) -> dict[str, list[int]]:
-    """Per subset, the track indices of this scene's tracks to predict that belong to it."""
+def subset_tracks(scenario: Scenario, near_works: float = NEAR_WORKS,
+                  walk_share: float = WALK_SHARE) -> dict[str, list[int]]:
+    """Per subset, the track indices of this scene's tracks to predict that belong to it
+    (``near_works``, ``walk_share``: the thresholds of the module docstring)."""
     from scipy.spatial import cKDTree
 
     now = scenario.current_time_index
@@ -48,12 +50,12 @@ def subset_tracks(scenario: Scenario) -> dict[str, list[int]]:
         i = required.track_index
         future = t.states[i, now + 1:, :2][t.valid[i, now + 1:]]           # (F, 2)
         if t.object_types[i] == ObjectType.PEDESTRIAN and len(future):
-            if on_unmapped_walkable(scenario, future, NEAR_POINT).mean() >= WALK_SHARE:
+            if on_unmapped_walkable(scenario, future, NEAR_POINT).mean() >= walk_share:
                 out["pedestrian_unmapped"].append(i)
         if t.object_types[i] == ObjectType.VEHICLE and cone_tree is not None:
             path = np.concatenate([t.states[i, now: now + 1, :2][t.valid[i, now: now + 1]],
                                    future])
-            if len(path) and (cone_tree.query(path, distance_upper_bound=NEAR_WORKS)[0]
+            if len(path) and (cone_tree.query(path, distance_upper_bound=near_works)[0]
                               < np.inf).any():
                 out["vehicle_construction"].append(i)
     return out

@@ -1,0 +1,47 @@
+"""Every checkable exercise: its hidden worked solution passes its check, a wrong answer does
+not, and the notebooks point students at the check."""
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from mgtr_ref.exercises import EXERCISES, check, describe, verdict
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _solutions():
+    spec = importlib.util.spec_from_file_location("solutions",
+                                                  ROOT / "book" / "teacher" / "solutions.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.SOLUTIONS
+
+
+SOLUTIONS = _solutions()
+
+
+def test_every_check_has_a_solution_and_every_solution_a_check():
+    assert set(SOLUTIONS) == set(EXERCISES)
+
+
+@pytest.mark.parametrize("exercise", sorted(EXERCISES))
+def test_the_solution_is_right_and_a_wrong_answer_is_not(exercise, capsys):
+    answer = SOLUTIONS[exercise]()
+    assert check(exercise, answer), capsys.readouterr().out
+    assert capsys.readouterr().out.strip() == f"{exercise}: right"
+    wrong = (not answer) if isinstance(answer, bool) else answer + 1
+    right, message = verdict(exercise, wrong)
+    assert not right and message.startswith(f"{exercise}: not yet")
+    assert "hint:" in message
+    notebook = next((ROOT / "notebooks").glob(f"{exercise.split('.')[0]}_*.py"))
+    assert f'check("{exercise}"' in notebook.read_text(), f"{notebook.name} names no check"
+
+
+def test_answers_of_the_wrong_kind_are_explained():
+    assert verdict("04.1", "many") == (False, "04.1: answer a number, not 'many'")
+    assert verdict("04.1", 3.5)[1] == "04.1: answer a whole number, not 3.5"
+    assert verdict("10.4", 0)[1] == "10.4: answer True or False, not 0"
+    with pytest.raises(KeyError, match="no check for exercise '99.9'"):
+        check("99.9", 1)
+    assert describe("10.3").startswith("From which current speed")
