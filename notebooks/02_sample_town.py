@@ -188,5 +188,7 @@ print(f"{share:.1%} of {total} future pedestrian positions")
 #
 # ## Exercises
 # 1. Build a `spider` town with 4 lanes. How do the junction types change?
-# 2. Raise `DemandSpec.walkers_per_minute` to 60. Does the walkable-ground share change?
+# 2. Raise `DemandSpec.walkers_per_minute` to 60. How many more walkers does the log hold?
+#    The walkable-ground share hardly moves: what in the way walkers are routed decides it,
+#    and which setting would you change to move it?
 # 3. Find the closed lane of section 2 on the map: what does a model see there without LiDAR?

@@ -106,11 +106,22 @@ print(inspect.getmodule(agent_polylines).__doc__.split("\n\n")[2])
 
 # %% [markdown]
 # Short tracks are zero-padded: a step where the agent was not observed is all zeros, and its
-# validity feature (the last one) is 0.
+# validity feature (the last one) is 0. Every agent of this hand-built scene is seen at all 11
+# steps, so we make one short: a copy of the scene where another agent is seen only at the
+# last 3 steps.
 
 # %%
+import copy
+
 print("valid history steps per agent:", agents.mask.sum(1).tolist())
-print("all features zero where invalid:", bool((agents.features[~agents.mask] == 0).all()))
+short = copy.deepcopy(scene)
+late = next(i for i in range(len(short.tracks.ids)) if i != target)
+short.tracks.valid[late, :8] = False                     # unseen until step 8 of 0..10
+padded = agent_polylines(short, target, cfg)
+row = padded.track_indices.tolist().index(late)
+print(f"agent {late}: valid steps {padded.mask[row].astype(int).tolist()}")
+print("padded steps in the sample:", int((~padded.mask).sum()),
+      "| all features zero there:", bool((padded.features[~padded.mask] == 0).all()))
 
 # %% [markdown]
 # ## The PointNet-like polyline encoder
@@ -152,6 +163,8 @@ print("largest change after shuffling the steps:", float((shuffled - tokens).abs
 #
 # ## Exercises
 # 1. Pick the second track to predict as target. Which features of the *first* target change?
-# 2. Remove the time one-hot (channels 17-27) mentally: why would a max-pooled encoder then be
-#    unable to tell a car that accelerates from one that brakes?
+# 2. Remove, in your head, every feature that says *when* a point is: the time one-hot
+#    (channels 17-27), the time in seconds (28) and the accelerations (10-11). Why could a
+#    max-pooled encoder then not tell a car that speeds up from one that slows down, and which
+#    one of those features alone would be enough to tell them apart again?
 # 3. Show that adding padded steps with random values (mask False) leaves `tokens` unchanged.
