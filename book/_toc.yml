@@ -17,6 +17,7 @@ chapters:
   - file: results/index
     sections:
       - file: results/quick/results
+      - file: results/laptop-seed0/results
   - file: deviations
   - file: reference
   - file: womd_metrics
