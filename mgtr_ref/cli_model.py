@@ -180,16 +180,13 @@ def _predict(args) -> None:
     predictions.save(args.out)
     print(f"wrote {args.out}: {len(predictions)} agent(s) in {len(scenarios)} scenario(s)")
     if args.png:
+        from mgtr_ref.demo import predictions_by_track
         from mgtr_ref.viz import save_scenario_png
 
         Path(args.png).mkdir(parents=True, exist_ok=True)
         for scenario in scenarios:  # one picture each
-            index_of = {int(t): i for i, t in enumerate(scenario.tracks.ids)}
-            rows = np.flatnonzero(predictions.scenario_id == scenario.scenario_id)
-            shown = {index_of[int(predictions.track_id[r])]:
-                     (predictions.trajectory[r], predictions.score[r]) for r in rows}
             save_scenario_png(scenario, Path(args.png) / f"{scenario.scenario_id}.png",
-                              predictions=shown)
+                              predictions=predictions_by_track(scenario, predictions))
         print(f"wrote {len(scenarios)} picture(s) to {args.png}")
 
 

@@ -18,16 +18,15 @@ from mgtr_ref.cli_checks import check_device, nonnegative_int, positive_int
 
 
 def _ablation(args) -> None:
-    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.ablation.protocol import ABLATION_ROWS, PROTOCOLS
     from mgtr_ref.ablation.runner import run_ablation
 
     check_device(args.device)
     protocol = PROTOCOLS[args.protocol].with_overrides(
         seeds=args.seeds, epochs=args.epochs, train_scenes=args.train_scenes,
         test_scenes=args.test_scenes)
-    rows = tuple(args.rows) if args.rows else None
     results = run_ablation(protocol, args.out, data=args.data,
-                           **({"rows": rows} if rows else {}), device=args.device,
+                           rows=tuple(args.rows or ABLATION_ROWS), device=args.device,
                            nproc=args.nproc, workers=args.workers,
                            command=" ".join(["mgtr-ref", *sys.argv[1:]]))
     rows = results["row_order"]

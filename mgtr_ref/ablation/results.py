@@ -188,12 +188,11 @@ def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=Non
                   say=print, command: str | None = None) -> dict:
     """Summarise and write ``results.json``, ``results.md`` and ``ablation.png`` in ``out``."""
     from mgtr_ref.ablation.report import plot_results, results_markdown
-    from mgtr_ref.ablation.runner import _first, read_timings
-    from mgtr_ref.io import iter_scenarios
+    from mgtr_ref.ablation.runner import first_scenarios, read_timings
     from mgtr_ref.utils import atomic_file
 
     if scenarios is None:
-        scenarios = _first(iter_scenarios, test_files, protocol.test_scenes)
+        scenarios = first_scenarios(test_files, protocol.test_scenes)
     seconds, commits = read_timings(out)
     results = {"protocol": {**protocol.fixed(), "seeds": list(protocol.seeds)},
                "row_order": list(rows),

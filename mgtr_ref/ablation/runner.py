@@ -164,7 +164,7 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
     return command + ([f"--{mode}"] if mode else [])
 
 
-def _train_mode(run_dir: Path) -> str | None:
+def _train_mode(run_dir: Path) -> str:
     """How to continue a run folder: "done", "resume", "overwrite" (a folder a kill left
     without a checkpoint) or "" (a fresh folder)."""
     from mgtr_ref.training import load_checkpoint
@@ -258,6 +258,7 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
                                f"{done.returncode}){where}: {' '.join(command)}")
         durations.append(time.perf_counter() - tic)
         record_timing(out, f"train {run_name(row, seed)}", durations[-1])
+    scenarios = None                                     # the test scenes, read once
     for row in rows:                                     # score, one test set per row
         todo = [seed for seed in protocol.seeds
                 if not _scored(out / "runs" / run_name(row, seed))]
@@ -273,22 +274,21 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
                    protocol.precision, device)
         record_timing(out, f"score {row}", time.perf_counter() - tic)
     baseline_dir = out / "runs" / BASELINE
-    scenarios = None
     if not _scored(baseline_dir):
-        from mgtr_ref.io import iter_scenarios
-
-        scenarios = _first(iter_scenarios, test_files, protocol.test_scenes)
+        scenarios = scenarios or first_scenarios(test_files, protocol.test_scenes)
         predictions = constant_velocity(scenarios)
         _write_scores(baseline_dir, predictions, evaluate_predictions(scenarios, predictions))
     say(f"runs done in {(time.perf_counter() - started) / 60:.1f} min; summarising")
     return write_results(out, protocol, rows, test_files, scenarios, say, command)
 
 
-def _first(read, files, count: int) -> list:
-    """The first ``count`` scenarios of ``files``."""
+def first_scenarios(files, count: int) -> list:
+    """The first ``count`` scenarios of ``files``, in order."""
+    from mgtr_ref.io import iter_scenarios
+
     out = []
     for f in files:
-        for scenario in read(f):
+        for scenario in iter_scenarios(f):
             if len(out) == count:
                 return out
             out.append(scenario)
