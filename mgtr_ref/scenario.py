@@ -12,8 +12,10 @@ states summed over all steps.
 
 Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 
-Deviations from the paper: none. Deviation from WOMD: the LiDAR sweep is a labelled point
-cloud (``LidarSweep``), not WOMD-LiDAR's compressed range images (see ``book/deviations.md``).
+Deviations from the paper: none. The LiDAR sweep is held as a labelled point cloud
+(``LidarSweep``); a simulated sweep also keeps its range-image layout
+(``RangeImageGeometry``), which is how ``mgtr_ref.io`` stores it in WOMD-LiDAR's field 12
+(see ``book/deviations.md``, row 1).
 """
 from __future__ import annotations
 
@@ -272,28 +274,119 @@ class SignalStates:
 
 
 @dataclass(eq=False)
+class RangeImageGeometry:
+    """Where each pixel of a spinning LiDAR's range image looks, in WOMD's conventions.
+
+    A range image has one row per laser beam and one column per firing azimuth; a pixel holds
+    the range of that ray's return (0: no return). WOMD fixes the geometry like this
+    (``book/womd_lidar.md``):
+
+    * row ``r`` looks at inclination ``beam_inclinations[H - 1 - r]`` (the top row is the
+      highest beam);
+    * column ``c`` looks at azimuth ``pi * (1 - (2c + 1) / W)`` in the *vehicle* frame
+      (column 0 just left of straight back, turning clockwise seen from above), which is
+      ``azimuth_correction`` less in the sensor frame.
+
+    beam_inclinations: (H,) float64 radians, ascending (as WOMD's ``LaserCalibration`` stores).
+    width:             W, firings per revolution.
+    extrinsic:         (4, 4) float64 sensor -> vehicle.
+    frame_pose:        (4, 4) float64 vehicle -> world at the sweep (WOMD's frame ``pose``).
+    """
+    beam_inclinations: np.ndarray
+    width: int
+    extrinsic: np.ndarray
+    frame_pose: np.ndarray
+
+    def __post_init__(self) -> None:
+        assert self.beam_inclinations.ndim == 1 and len(self.beam_inclinations) > 0
+        assert self.extrinsic.shape == (4, 4) and self.frame_pose.shape == (4, 4)
+
+    @property
+    def height(self) -> int:
+        return len(self.beam_inclinations)
+
+    @property
+    def azimuth_correction(self) -> float:
+        """Yaw of the sensor in the vehicle frame (radians)."""
+        return float(np.arctan2(self.extrinsic[1, 0], self.extrinsic[0, 0]))
+
+    def row_inclinations(self) -> np.ndarray:
+        """(H,) inclination of each row, top row first."""
+        return self.beam_inclinations[::-1]
+
+    def column_azimuths(self) -> np.ndarray:
+        """(W,) sensor-frame azimuth of each column."""
+        column = np.arange(self.width, dtype=np.float64)
+        return np.pi * (1.0 - (2.0 * column + 1.0) / self.width) - self.azimuth_correction
+
+    def directions(self) -> np.ndarray:
+        """(H, W, 3) unit ray directions in the sensor frame (x forward, z up)."""
+        inclination = self.row_inclinations()[:, None]   # (H, 1)
+        azimuth = self.column_azimuths()[None, :]        # (1, W)
+        return np.stack(np.broadcast_arrays(np.cos(azimuth) * np.cos(inclination),
+                                            np.sin(azimuth) * np.cos(inclination),
+                                            np.sin(inclination)), axis=-1)
+
+    @property
+    def sensor_to_world(self) -> np.ndarray:
+        return self.frame_pose @ self.extrinsic
+
+
+@dataclass(eq=False)
 class LidarSweep:
     """One labelled LiDAR sweep.
 
     points:          (N, 4) float32 x, y, z (metres, sensor frame) and intensity.
-    labels:          (N,) uint8 ``LidarClass`` of each point.
+    labels:          (N,) uint8 ``LidarClass`` of each point (``UNDEFINED`` where unknown:
+                     real WOMD-LiDAR carries no labels).
     sensor_to_world: (4, 4) float64 pose of the sensor in the world frame.
     time_index:      the scenario step the sweep was taken at (normally the current step).
+    geometry:        the range image the points come from, when they come from one laser's
+                     range image (our simulated sweeps); ``None`` otherwise.
+    pixels:          (N, 2) int32 (row, column) of each point in that range image, in the
+                     row-major order in which WOMD's tools list a range image's points.
+    labelled:        False when ``labels`` are placeholders (a sweep read from real
+                     WOMD-LiDAR); such a sweep is not written back, its frames are.
     """
     points: np.ndarray
     labels: np.ndarray
     sensor_to_world: np.ndarray
     time_index: int
+    geometry: RangeImageGeometry | None = None
+    pixels: np.ndarray | None = None
+    labelled: bool = True
 
     def __post_init__(self) -> None:
         assert self.points.ndim == 2 and self.points.shape[1] == 4, self.points.shape
         assert self.labels.shape == (len(self.points),), self.labels.shape
         assert self.sensor_to_world.shape == (4, 4), self.sensor_to_world.shape
+        assert (self.geometry is None) == (self.pixels is None)
+        assert self.pixels is None or self.pixels.shape == (len(self.points), 2)
 
     def points_world(self) -> np.ndarray:
         """(N, 3) float64 point positions in the world frame."""
         xyz = self.points[:, :3].astype(np.float64)  # (N, 3)
         return xyz @ self.sensor_to_world[:3, :3].T + self.sensor_to_world[:3, 3]
+
+
+def sweep_from_range_image(image: np.ndarray, geometry: RangeImageGeometry,
+                           labels: np.ndarray | None, time_index: int) -> LidarSweep:
+    """The sweep a range image holds: one point per pixel with a positive range.
+
+    ``image`` is (H, W, C) with channels range, intensity, ... (WOMD's layout); ``labels``
+    are per point in row-major pixel order, or ``None`` (all ``UNDEFINED``). The simulator
+    and the WOMD-LiDAR reader both build sweeps here, so a sweep and its stored copy agree
+    bit for bit."""
+    assert image.shape[:2] == (geometry.height, geometry.width), (image.shape, geometry)
+    rows, cols = np.nonzero(image[..., 0] > 0)                       # row-major order
+    distance = image[rows, cols, 0].astype(np.float64)               # (N,)
+    xyz = geometry.directions()[rows, cols] * distance[:, None]      # (N, 3) sensor frame
+    points = np.concatenate([xyz, image[rows, cols, 1:2]], axis=1).astype(np.float32)
+    if labels is None:
+        labels = np.zeros(len(rows), np.uint8)
+    return LidarSweep(points=points, labels=np.asarray(labels, np.uint8),
+                      sensor_to_world=geometry.sensor_to_world, time_index=time_index,
+                      geometry=geometry, pixels=np.stack([rows, cols], 1).astype(np.int32))
 
 
 @dataclass(eq=False)
@@ -309,8 +402,10 @@ class Scenario:
 
     timestamps_seconds: (L,) float64.
     objects_of_interest: (I,) int32 track **ids** (WOMD's interactive pair).
-    compressed_lidar_frames: number of WOMD-LiDAR range-image frames found in the file (their
-        contents are not decoded).
+    compressed_frame_laser_data: WOMD-LiDAR frames (field 12) read from a file, kept as their
+        serialized ``CompressedFrameLaserData`` bytes and written back unchanged. Empty for
+        scenes whose only LiDAR is ``lidar`` with a ``geometry`` (our simulated sweeps): the
+        writer builds their frames from it.
     """
     scenario_id: str
     timestamps_seconds: np.ndarray
@@ -322,7 +417,7 @@ class Scenario:
     map_features: list[MapFeature]
     signals: SignalStates
     lidar: LidarSweep | None = None
-    compressed_lidar_frames: int = 0
+    compressed_frame_laser_data: list[bytes] = field(default_factory=list)
 
     @property
     def num_steps(self) -> int:
@@ -334,7 +429,7 @@ class Scenario:
 
     @property
     def has_lidar(self) -> bool:
-        return self.lidar is not None or self.compressed_lidar_frames > 0
+        return self.lidar is not None or bool(self.compressed_frame_laser_data)
 
 
 def _same(a, b) -> bool:

@@ -21,3 +21,11 @@ def sample_scene():
     from mgtr_ref.samples import make_intersection_scene
 
     return make_intersection_scene(0)
+
+
+@pytest.fixture(scope="session")
+def town_scene():
+    """One freshly simulated sample-town scene (its sweep never written to a file)."""
+    from mgtr_ref.town.simulate import SimulationConfig, town_scenes
+
+    return town_scenes(0, 11, SimulationConfig(scenes_per_town=1))[1][0]

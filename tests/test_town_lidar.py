@@ -1,6 +1,7 @@
 """The simulated roof LiDAR: ray-box and ground hits, occlusion, labels on their surfaces."""
 import numpy as np
 
+from mgtr_ref.io.womd_lidar import RANGE_IMAGE_PRECISION
 from mgtr_ref.scenario import LidarClass, ObjectType
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, hit_boxes, sense
 from mgtr_ref.town.world import CELL, KERB_HEIGHT, Boxes, World
@@ -32,18 +33,19 @@ def test_points_lie_on_the_surfaces_they_are_labelled_with():
     car = Boxes(np.array([[15.0, -3.0, 0.0, 4.5, 2.0, 1.5, 0.0]]), np.array([LidarClass.CAR]))
     sweep = sense(world, car, np.zeros(2), 0.0, 1.6, SPEC, np.random.default_rng(0))
     xyz = sweep.points_world()
+    tol = RANGE_IMAGE_PRECISION[0] / 2 + 1e-6     # ranges are stored to 2^-10 m (WOMD-LiDAR)
     road = sweep.labels == LidarClass.ROAD
     side = sweep.labels == LidarClass.SIDEWALK
     assert road.sum() > 100 and side.sum() > 10
-    np.testing.assert_allclose(xyz[road, 2], 0.0, atol=1e-6)
-    np.testing.assert_allclose(xyz[side, 2], KERB_HEIGHT, atol=1e-6)
-    assert ((xyz[side, 1] >= 8.0 - 1e-6) & (xyz[side, 1] <= 12.0 + 1e-6)).all()
+    np.testing.assert_allclose(xyz[road, 2], 0.0, atol=tol)
+    np.testing.assert_allclose(xyz[side, 2], KERB_HEIGHT, atol=tol)
+    assert ((xyz[side, 1] >= 8.0 - tol) & (xyz[side, 1] <= 12.0 + tol)).all()
     on_car = xyz[sweep.labels == LidarClass.CAR]
     assert len(on_car) > 5
-    inside = ((np.abs(on_car[:, 0] - 15.0) <= 2.25 + 1e-6)
-              & (np.abs(on_car[:, 1] + 3.0) <= 1.0 + 1e-6))
-    assert inside.all() and (on_car[:, 2] <= 1.5 + 1e-6).all()
-    assert (np.linalg.norm(sweep.points[:, :3], axis=1) <= SPEC.max_range + 1e-6).all()
+    inside = ((np.abs(on_car[:, 0] - 15.0) <= 2.25 + tol)
+              & (np.abs(on_car[:, 1] + 3.0) <= 1.0 + tol))
+    assert inside.all() and (on_car[:, 2] <= 1.5 + tol).all()
+    assert (np.linalg.norm(sweep.points[:, :3], axis=1) <= SPEC.max_range + tol).all()
 
 
 def test_occlusion_first_hit_only():

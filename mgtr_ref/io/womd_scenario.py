@@ -16,7 +16,8 @@ from itertools import chain
 import numpy as np
 from google.protobuf.message import DecodeError
 
-from mgtr_ref.io import wire
+from mgtr_ref.io import wire, womd_lidar
+from mgtr_ref.io.errors import FieldError
 from mgtr_ref.io.womd_schema import MapPointProto, ObjectStateProto, ScenarioProto
 from mgtr_ref.scenario import (MAP_FEATURE_KINDS, STATE_FIELDS, BoundarySegment, Crosswalk,
                                Driveway, LaneCenter, LaneNeighbor, LidarSweep, RequiredPrediction,
@@ -30,14 +31,6 @@ assert len(_STATE_COLUMNS) == len(STATE_FIELDS)
 # Map-feature kinds whose points are a "polyline" and those whose points are a "polygon".
 _POLYLINE_KINDS = {"lane": LaneCenter, "road_line": RoadLine, "road_edge": RoadEdge}
 _POLYGON_KINDS = {"crosswalk": Crosswalk, "speed_bump": SpeedBump, "driveway": Driveway}
-
-
-class FieldError(ValueError):
-    """A record that parses but breaks the ``Scenario`` contract; ``field`` names where."""
-
-    def __init__(self, field: str, reason: str):
-        self.field, self.reason = field, reason
-        super().__init__(f"field '{field}': {reason}")
 
 
 def decode_scenario(data: bytes) -> Scenario:
@@ -61,8 +54,7 @@ def decode_scenario(data: bytes) -> Scenario:
         objects_of_interest=np.array(msg.objects_of_interest, np.int32),  # (I,)
         map_features=_decode_map(msg),
         signals=_decode_signals(msg),
-        lidar=_decode_lidar(msg.mgtr_lidar_sweep) if msg.HasField("mgtr_lidar_sweep") else None,
-        compressed_lidar_frames=len(msg.compressed_frame_laser_data))
+        **_decode_lidar(msg))
     check_scenario(scenario)
     return scenario
 
@@ -181,18 +173,38 @@ def _decode_signals(msg) -> SignalStates:
                         stop_point=np.ascontiguousarray(table[:, 3:6]))
 
 
-def _decode_lidar(sweep) -> LidarSweep:
-    points = np.frombuffer(sweep.points_xyzi, "<f4")
+def _decode_lidar(msg) -> dict:
+    """``lidar`` and ``compressed_frame_laser_data`` of the ``Scenario``.
+
+    Three layouts: our sweep in field 12 with its labels in ``mgtr_lidar_sweep`` (written since
+    WOMD-LiDAR support; field 12 is rebuilt from the sweep on writing, so it is not kept);
+    our older layout, the points themselves in ``mgtr_lidar_sweep``; and real WOMD-LiDAR,
+    field 12 alone, kept byte for byte, whose sweep is read from the current step's frame."""
+    frames = list(msg.compressed_frame_laser_data)
+    if not msg.HasField("mgtr_lidar_sweep"):
+        if not frames:
+            return {"lidar": None}
+        return {"lidar": womd_lidar.sweep_of_real_frame(frames, msg.current_time_index),
+                "compressed_frame_laser_data": frames}
+    sweep = msg.mgtr_lidar_sweep
     labels = np.frombuffer(sweep.labels, np.uint8)
-    if points.size != 4 * sweep.num_points or labels.size != sweep.num_points:
-        raise FieldError("mgtr_lidar_sweep", f"{points.size // 4} points and {labels.size} "
-                         f"labels stored, {sweep.num_points} announced")
+    if labels.size != sweep.num_points:
+        raise FieldError("mgtr_lidar_sweep.labels", f"{labels.size} labels stored, "
+                                                    f"{sweep.num_points} announced")
+    if sweep.HasField("range_image_laser"):
+        return {"lidar": womd_lidar.sweep_from_frames(frames, labels.copy(), sweep.time_index,
+                                                      sweep.range_image_laser)}
+    points = np.frombuffer(sweep.points_xyzi, "<f4")
+    if points.size != 4 * sweep.num_points:
+        raise FieldError("mgtr_lidar_sweep", f"{points.size // 4} points stored, "
+                                             f"{sweep.num_points} announced")
     if len(sweep.sensor_to_world) != 16:
         raise FieldError("mgtr_lidar_sweep.sensor_to_world",
                          f"{len(sweep.sensor_to_world)} values, expected 16 (a 4x4 matrix)")
-    return LidarSweep(points=points.astype(np.float32).reshape(-1, 4), labels=labels.copy(),
-                      sensor_to_world=np.array(sweep.sensor_to_world, np.float64).reshape(4, 4),
-                      time_index=sweep.time_index)
+    lidar = LidarSweep(points=points.astype(np.float32).reshape(-1, 4), labels=labels.copy(),
+                       sensor_to_world=np.array(sweep.sensor_to_world, np.float64).reshape(4, 4),
+                       time_index=sweep.time_index)
+    return {"lidar": lidar, "compressed_frame_laser_data": frames}
 
 
 def encode_scenario(scenario: Scenario) -> bytes:
@@ -210,8 +222,7 @@ def encode_scenario(scenario: Scenario) -> bytes:
     for feature in scenario.map_features:
         _encode_feature(feature, msg.map_features.add(id=feature.id))
     _encode_signals(scenario.signals, msg)
-    if scenario.lidar is not None:
-        _encode_lidar(scenario.lidar, msg.mgtr_lidar_sweep)
+    _encode_lidar(scenario, msg)
     return msg.SerializeToString()
 
 
@@ -274,8 +285,20 @@ def _encode_signals(signals: SignalStates, msg) -> None:
         item.stop_point.x, item.stop_point.y, item.stop_point.z = x, y, z
 
 
-def _encode_lidar(sweep: LidarSweep, out) -> None:
-    out.points_xyzi = np.ascontiguousarray(sweep.points, "<f4").tobytes()
+def _encode_lidar(scenario: Scenario, msg) -> None:
+    """Field 12 and ``mgtr_lidar_sweep`` (the inverse of ``_decode_lidar``): frames read from a
+    file go back unchanged; a sweep with a range-image geometry becomes field 12 plus its
+    labels; any other labelled sweep is stored as points (our older layout)."""
+    sweep, frames = scenario.lidar, scenario.compressed_frame_laser_data
+    ours = not frames and sweep is not None and sweep.geometry is not None
+    msg.compressed_frame_laser_data.extend(womd_lidar.encode_frames(scenario) if ours else frames)
+    if sweep is None or not sweep.labelled:
+        return
+    out = msg.mgtr_lidar_sweep
     out.labels = np.ascontiguousarray(sweep.labels, np.uint8).tobytes()
-    out.sensor_to_world.extend(sweep.sensor_to_world.reshape(-1).tolist())
     out.time_index, out.num_points = sweep.time_index, len(sweep.points)
+    if ours:
+        out.range_image_laser = womd_lidar.LaserName.TOP
+    else:
+        out.points_xyzi = np.ascontiguousarray(sweep.points, "<f4").tobytes()
+        out.sensor_to_world.extend(sweep.sensor_to_world.reshape(-1).tolist())

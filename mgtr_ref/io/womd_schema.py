@@ -17,9 +17,9 @@ Three schemas live here, with one message of our own:
   stay valid WOMD.
 
 Deviations from the paper: none (the paper does not describe file formats).
-Deviation from WOMD: real WOMD-LiDAR stores compressed range images in field 12
-(``compressed_frame_laser_data``); we only detect its presence, and store our simulated,
-per-point labelled sweeps in field ``MGTR_LIDAR_FIELD`` instead (see ``book/deviations.md``).
+WOMD-LiDAR range images (field 12, ``compressed_frame_laser_data``) are read and written by
+``mgtr_ref.io.womd_lidar``; our per-point labels, which WOMD-LiDAR does not carry, live in
+field ``MGTR_LIDAR_FIELD`` (see ``book/deviations.md``, row 1).
 """
 from __future__ import annotations
 
@@ -93,11 +93,35 @@ _WOMD_MESSAGES: dict[str, list[tuple[str, int, str, str]]] = {
               ("states", 3, "repeated", "ObjectState")],
     "RequiredPrediction": [("track_index", 1, "optional", "int32"),
                            ("difficulty", 2, "optional", "int32")],
+    # WOMD-LiDAR (compressed_lidar.proto and dataset.proto of the official repository).
+    "Transform": [("transform", 1, "repeated", "double")],          # 4x4 row-major
+    "LaserCalibration": [("name", 1, "optional", "int32"),
+                         ("beam_inclinations", 2, "repeated", "double"),
+                         ("beam_inclination_min", 3, "optional", "double"),
+                         ("beam_inclination_max", 4, "optional", "double"),
+                         ("extrinsic", 5, "optional", "Transform")],
+    "DeltaEncodingMetadata": [("shape", 1, "repeated", "int32"),      # [H, W, C]
+                              ("quant_precision", 2, "repeated", "float")],
+    "DeltaEncodedData": [("residual", 1, "packed", "sint64"),
+                         ("mask", 2, "packed", "uint32"),
+                         ("metadata", 3, "optional", "DeltaEncodingMetadata")],
+    "CompressedRangeImage": [("range_image_delta_compressed", 1, "optional", "bytes"),
+                             ("range_image_pose_delta_compressed", 4, "optional", "bytes")],
+    "CompressedLaser": [("name", 1, "optional", "int32"),
+                        ("ri_return1", 2, "optional", "CompressedRangeImage"),
+                        ("ri_return2", 3, "optional", "CompressedRangeImage")],
+    "CompressedFrameLaserData": [("lasers", 1, "repeated", "CompressedLaser"),
+                                 ("laser_calibrations", 2, "repeated", "LaserCalibration"),
+                                 ("pose", 3, "optional", "Transform")],
+    # Our extension. Files written since WOMD-LiDAR support hold the points in field 12 and
+    # here only their labels (``range_image_laser`` names the laser whose first return they
+    # label, point for point); older files hold the points here (``points_xyzi``).
     "MgtrLidarSweep": [("points_xyzi", 1, "optional", "bytes"),   # little-endian float32 (N, 4)
                        ("labels", 2, "optional", "bytes"),        # uint8 (N,)
                        ("sensor_to_world", 3, "packed", "double"),  # 4x4 row-major
                        ("time_index", 4, "optional", "int32"),
-                       ("num_points", 5, "optional", "int32")],
+                       ("num_points", 5, "optional", "int32"),
+                       ("range_image_laser", 6, "optional", "int32")],
     "Scenario": [("timestamps_seconds", 1, "packed", "double"),
                  ("tracks", 2, "repeated", "Track"),
                  ("objects_of_interest", 4, "packed", "int32"),
@@ -107,7 +131,8 @@ _WOMD_MESSAGES: dict[str, list[tuple[str, int, str, str]]] = {
                  ("map_features", 8, "repeated", "MapFeature"),
                  ("current_time_index", 10, "optional", "int32"),
                  ("tracks_to_predict", 11, "repeated", "RequiredPrediction"),
-                 # WOMD-LiDAR range images: only their presence is read (kept as raw bytes).
+                 # WOMD-LiDAR frames, kept as serialized CompressedFrameLaserData messages
+                 # (decoded by mgtr_ref.io.womd_lidar only when their points are needed).
                  ("compressed_frame_laser_data", 12, "repeated", "bytes"),
                  ("mgtr_lidar_sweep", MGTR_LIDAR_FIELD, "optional", "MgtrLidarSweep")],
 }
@@ -195,6 +220,8 @@ _TFEX = _build("mgtr_ref.tfexample", _EXAMPLE_MESSAGES)
 _SUBMISSION = _build("mgtr_ref.womd_submission", _SUBMISSION_MESSAGES)
 
 ScenarioProto = _WOMD["Scenario"]
+FrameLaserDataProto = _WOMD["CompressedFrameLaserData"]
+DeltaEncodedDataProto = _WOMD["DeltaEncodedData"]
 MapPointProto = _WOMD["MapPoint"]
 ObjectStateProto = _WOMD["ObjectState"]
 ExampleProto = _TFEX["Example"]

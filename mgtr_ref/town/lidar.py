@@ -12,7 +12,8 @@ Each ray returns its **first hit** (physical occlusion) among
   areas); a ray that reaches road level inside a raised area has hit a kerb's face.
 
 Range noise is Gaussian (2 cm); intensity depends on the class (lane markers and signs are
-bright). Points are returned in the sensor frame, with the pose, as a ``LidarSweep``.
+bright). Points are returned in the sensor frame, with the pose and the range-image layout
+(WOMD's top-laser conventions), as a ``LidarSweep``.
 
 Taught in notebook 02 (``notebooks/02_sample_town.ipynb``).
 
@@ -24,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mgtr_ref.scenario import LidarClass, LidarSweep, ObjectType
+from mgtr_ref.io.womd_lidar import NOT_IN_NO_LABEL_ZONE, quantised_pose, quantised_range_image
+from mgtr_ref.scenario import (LidarClass, LidarSweep, ObjectType, RangeImageGeometry,
+                               sweep_from_range_image)
 from mgtr_ref.town.world import KERB_HEIGHT, RAISED, Boxes, World
 
 # Mean return intensity per class (0-1), for realism in pictures and features.
@@ -73,13 +76,30 @@ def agent_boxes(states: np.ndarray, types: np.ndarray, skip: int) -> Boxes:
                                                                        np.uint8))
 
 
+def sensor_geometry(spec: LidarSpec, pose_xy=(0.0, 0.0), heading: float = 0.0,
+                    roof: float = 0.0) -> RangeImageGeometry:
+    """The range image the sensor fills, on a car at ``pose_xy`` facing ``heading``.
+
+    The rays are the pixels of a WOMD top-laser range image: one row per beam (the top row the
+    highest), one column per firing, at WOMD's column azimuths (``RangeImageGeometry``), so a
+    sweep is stored in WOMD-LiDAR's field 12 without resampling. The vehicle frame has its
+    origin on the ground under the car's centre (quantised as a WOMD pixel pose stores it);
+    the sensor sits ``roof + mount_height`` above it, facing forward."""
+    c, s = np.cos(heading), np.sin(heading)
+    frame = np.eye(4)
+    frame[:2, :2] = [[c, -s], [s, c]]
+    frame[:2, 3] = pose_xy
+    extrinsic = np.eye(4)
+    extrinsic[2, 3] = roof + spec.mount_height
+    inclinations = np.deg2rad(np.linspace(spec.min_elevation, spec.max_elevation, spec.beams))
+    return RangeImageGeometry(inclinations, spec.azimuth_steps, extrinsic,
+                              quantised_pose(frame))
+
+
 def ray_directions(spec: LidarSpec) -> np.ndarray:
-    """(R, 3) unit directions in the sensor frame (x forward, z up)."""
-    elevation = np.deg2rad(np.linspace(spec.min_elevation, spec.max_elevation, spec.beams))
-    azimuth = np.linspace(-np.pi, np.pi, spec.azimuth_steps, endpoint=False)
-    el, az = np.meshgrid(elevation, azimuth, indexing="ij")
-    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
-    return dirs.reshape(-1, 3)
+    """(R, 3) unit directions in the sensor frame (x forward, z up), row-major over the
+    range image (R = beams x azimuth_steps)."""
+    return sensor_geometry(spec).directions().reshape(-1, 3)
 
 
 def _slab(origin: np.ndarray, dirs: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -158,12 +178,14 @@ def hit_ground(origin: np.ndarray, dirs: np.ndarray, world: World):
 
 def sense(world: World, agents: Boxes, pose_xy: np.ndarray, heading: float, roof: float,
           spec: LidarSpec, rng, time_index: int = 10) -> LidarSweep:
-    """One sweep from a sensor at ``pose_xy``, facing ``heading``, ``roof`` m above ground."""
-    height = roof + spec.mount_height
-    origin = np.array([pose_xy[0], pose_xy[1], height])
-    c, s = np.cos(heading), np.sin(heading)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])         # sensor -> world
-    dirs = ray_directions(spec) @ rot.T                                  # (R, 3) world frame
+    """One sweep from a sensor on a car at ``pose_xy``, facing ``heading``, with its roof
+    ``roof`` m above the ground. Ranges and intensities are quantised as WOMD-LiDAR stores
+    them (``mgtr_ref.io.womd_lidar``), so the sweep equals its stored copy bit for bit."""
+    geometry = sensor_geometry(spec, pose_xy, heading, roof)
+    sensor_to_world = geometry.sensor_to_world
+    origin = sensor_to_world[:3, 3]
+    sensor_dirs = geometry.directions().reshape(-1, 3)                   # (R, 3) row-major
+    dirs = sensor_dirs @ sensor_to_world[:3, :3].T                       # (R, 3) world frame
     boxes = Boxes.concat([world.boxes, agents])
     reach = spec.max_range + np.hypot(boxes.params[:, 3], boxes.params[:, 4])
     near = np.hypot(*(boxes.params[:, :2] - origin[:2]).T) <= reach
@@ -171,14 +193,13 @@ def sense(world: World, agents: Boxes, pose_xy: np.ndarray, heading: float, roof
     ground_t, ground_label = hit_ground(origin, dirs, world)
     use_box = box_t < ground_t
     dist = np.where(use_box, box_t, ground_t)
-    label = np.where(use_box, box_label, ground_label)
+    label = np.where(use_box, box_label, ground_label).astype(np.uint8)
     keep = dist <= spec.max_range
-    dist = dist[keep] + rng.normal(0, spec.range_noise, int(keep.sum()))
-    sensor_dirs = ray_directions(spec)[keep]
-    xyz = sensor_dirs * dist[:, None]                                    # sensor frame
-    intensity = np.clip(_INTENSITY[label[keep]] + rng.normal(0, 0.05, len(dist)), 0, 1)
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = rot, origin
-    return LidarSweep(points=np.c_[xyz, intensity].astype(np.float32),
-                      labels=label[keep].astype(np.uint8), sensor_to_world=pose,
-                      time_index=time_index)
+    image = np.zeros((len(dist), 4))                                     # WOMD's 4 channels
+    image[keep, 0] = dist[keep] + rng.normal(0, spec.range_noise, int(keep.sum()))
+    image[keep, 1] = np.clip(_INTENSITY[label[keep]] + rng.normal(0, 0.05, int(keep.sum())),
+                             0, 1)
+    image[keep, 3] = NOT_IN_NO_LABEL_ZONE
+    image = quantised_range_image(image.reshape(geometry.height, geometry.width, 4))
+    labels = label.reshape(geometry.height, geometry.width)[image[..., 0] > 0]
+    return sweep_from_range_image(image, geometry, labels, time_index)

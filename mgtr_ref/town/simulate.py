@@ -39,7 +39,7 @@ from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
 
-GENERATOR_VERSION = "town-5"
+GENERATOR_VERSION = "town-6"
 
 
 @dataclass(frozen=True)

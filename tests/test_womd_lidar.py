@@ -1,0 +1,146 @@
+"""WOMD-LiDAR in NumPy against Waymo's official utilities (fixtures from
+``tests/fixtures/womd_lidar/make_fixtures.py``), and our sweeps in field 12."""
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgtr_ref.io import FieldError, read_scenarios, write_scenarios
+from mgtr_ref.io.tfrecord import iter_records
+from mgtr_ref.io.womd_lidar import (LaserName, compress, decompress, frame_points, merge_records,
+                                    parse_frame, pose_matrices, pose_values, split_record,
+                                    sweep_from_frames)
+from mgtr_ref.io.womd_scenario import decode_scenario, encode_scenario
+from mgtr_ref.io.womd_schema import ScenarioProto
+from mgtr_ref.scenario import scenarios_equal
+
+FIXTURES = Path(__file__).parent / "fixtures" / "womd_lidar"
+CASES = dict(np.load(FIXTURES / "cases.npz"))
+CODEC = sorted({k.split("/")[1] for k in CASES if k.startswith("codec/")})
+
+
+@pytest.mark.parametrize("case", CODEC)
+def test_decompress_equals_official(case):
+    blob = CASES[f"codec/{case}/blob"].tobytes()
+    np.testing.assert_array_equal(decompress(blob), CASES[f"codec/{case}/decoded"])
+
+
+@pytest.mark.parametrize("case", CODEC)
+def test_compress_writes_what_official_compress_writes(case):
+    precision = CASES[f"codec/{case}/precision"]
+    ours = compress(CASES[f"codec/{case}/image"], precision if len(precision) > 1 else precision[0])
+    assert zlib.decompress(ours) == zlib.decompress(CASES[f"codec/{case}/blob"].tobytes())
+
+
+@pytest.mark.parametrize("laser, name", [(0, "top"), (1, "front")])
+def test_frame_points_equal_official_extraction(laser, name):
+    points = frame_points(CASES["frame/blob"].tobytes())
+    for return_index in (1, 2):
+        which = [LaserName.TOP, LaserName.FRONT][laser]
+        mine = points.select((points.laser == which) & (points.return_index == return_index))
+        xyz = CASES[f"frame/{name}/xyz{return_index}"]
+        features = CASES[f"frame/{name}/features{return_index}"]
+        assert len(mine.xyz) == len(xyz) > 0
+        np.testing.assert_allclose(mine.xyz, xyz, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(np.c_[mine.range, mine.intensity, mine.elongation], features,
+                                   atol=1e-6, rtol=0)
+
+
+def test_top_laser_pixel_poses_matter():
+    """The fixture's car moves 1.5 m and turns during the sweep: ignoring the pixel poses
+    would misplace the points by up to that much, so the comparison above checks them."""
+    frame = parse_frame(CASES["frame/blob"].tobytes(), "frame")
+    from mgtr_ref.io.womd_lidar import laser_range_image, range_image_points
+    image, geometry, pixel_pose = laser_range_image(frame, 0, 1, "frame")
+    with_poses, _ = range_image_points(image, geometry, pixel_pose)
+    without, _ = range_image_points(image, geometry, None)
+    assert np.abs(with_poses - without).max() > 0.5
+
+
+def test_pose_values_invert_pose_matrices():
+    pose = np.array([0.03, -0.2, 2.9, 10.0, -4.0, 1.5])
+    np.testing.assert_allclose(pose_values(pose_matrices(pose)), pose, atol=1e-12)
+
+
+def test_official_tools_read_our_town_sweep():
+    """Our simulated sweep, written to field 12, is what the official extraction gets."""
+    record = next(iter_records(FIXTURES / "town_lidar.tfrecord")).data
+    scene = ScenarioProto.FromString(record)
+    frames = list(scene.compressed_frame_laser_data)
+    assert len(frames) == int(CASES["town/frames"][0]) == 11
+    assert CASES["town/frames_with_lasers"].tolist() == [10]
+    labels = np.frombuffer(scene.mgtr_lidar_sweep.labels, np.uint8)
+    sweep = sweep_from_frames(frames, labels, scene.mgtr_lidar_sweep.time_index)
+    extrinsic = sweep.geometry.extrinsic
+    vehicle = sweep.points[:, :3].astype(np.float64) @ extrinsic[:3, :3].T + extrinsic[:3, 3]
+    assert len(vehicle) == len(CASES["town/xyz1"]) > 20_000
+    np.testing.assert_allclose(vehicle, CASES["town/xyz1"], atol=1e-4, rtol=0)
+    np.testing.assert_allclose(sweep.points[:, 3], CASES["town/features1"][:, 1], atol=1e-6)
+    assert len(CASES["town/xyz2"]) == 0                        # our LiDAR has one return
+    ours = frame_points(frames[10])                 # our decoder, through the pixel poses
+    first = ours.select(ours.return_index == 1)
+    np.testing.assert_allclose(first.xyz, CASES["town/xyz1"], atol=1e-4, rtol=0)
+    np.testing.assert_allclose(np.c_[first.range, first.intensity, first.elongation],
+                               CASES["town/features1"], atol=1e-6, rtol=0)
+
+
+def test_simulated_scene_round_trips_through_field_12(tmp_path, town_scene):
+    path = tmp_path / "scene.tfrecord"
+    write_scenarios(path, [town_scene])
+    (back,) = read_scenarios(path)
+    assert scenarios_equal(back, town_scene)        # points bit for bit, labels, geometry
+    msg = ScenarioProto.FromString(next(iter_records(path)).data)
+    assert len(msg.compressed_frame_laser_data) == town_scene.lidar.time_index + 1
+    assert not msg.mgtr_lidar_sweep.points_xyzi     # the points live in field 12 only
+    assert encode_scenario(back) == encode_scenario(town_scene)
+
+
+def test_split_and_merge_give_the_scene_back(town_scene):
+    record = encode_scenario(town_scene)
+    motion, lidar = split_record(record)
+    assert not decode_scenario(motion).has_lidar
+    merged = merge_records(motion, lidar)
+    assert scenarios_equal(decode_scenario(merged), town_scene)
+    with pytest.raises(FieldError, match="already holds LiDAR"):
+        merge_records(merged, lidar)
+    other = ScenarioProto.FromString(lidar)
+    other.scenario_id = "someone-else"
+    with pytest.raises(FieldError, match="someone-else"):
+        merge_records(motion, other.SerializeToString())
+
+
+def test_real_womd_lidar_frames_are_kept_and_read(town_scene):
+    """A scene with field 12 and no labels of ours (as real WOMD-LiDAR): the frames are kept
+    byte for byte, and the sweep is every laser's first return in the vehicle frame."""
+    motion, lidar = split_record(encode_scenario(town_scene))
+    real = ScenarioProto.FromString(lidar)
+    real.ClearField("mgtr_lidar_sweep")
+    scene = decode_scenario(merge_records(motion, real.SerializeToString()))
+    assert scene.compressed_frame_laser_data == list(real.compressed_frame_laser_data)
+    assert not scene.lidar.labelled and scene.lidar.geometry is None
+    np.testing.assert_allclose(scene.lidar.points_world(), town_scene.lidar.points_world(),
+                               atol=1e-4)
+    again = ScenarioProto.FromString(encode_scenario(scene))
+    assert list(again.compressed_frame_laser_data) == list(real.compressed_frame_laser_data)
+    assert not again.HasField("mgtr_lidar_sweep")
+
+
+def test_corrupt_range_image_names_frame_and_laser(town_scene):
+    msg = ScenarioProto.FromString(encode_scenario(town_scene))
+    frame = parse_frame(msg.compressed_frame_laser_data[10], "f")
+    frame.lasers[0].ri_return1.range_image_delta_compressed = b"not zlib"
+    msg.compressed_frame_laser_data[10] = frame.SerializeToString()
+    with pytest.raises(FieldError) as error:
+        decode_scenario(msg.SerializeToString())
+    assert "compressed_frame_laser_data[10].lasers[0] (TOP).ri_return1" in str(error.value)
+
+
+def test_labels_that_do_not_match_the_points_are_refused(town_scene):
+    msg = ScenarioProto.FromString(encode_scenario(town_scene))
+    msg.mgtr_lidar_sweep.labels = msg.mgtr_lidar_sweep.labels[:-1]
+    msg.mgtr_lidar_sweep.num_points -= 1
+    with pytest.raises(FieldError, match="labels in mgtr_lidar_sweep"):
+        decode_scenario(msg.SerializeToString())
