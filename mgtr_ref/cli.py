@@ -7,6 +7,7 @@
     mgtr-ref simulate --scenes N --seed S --out DIR  sample-town scenes (``mgtr_ref.town``)
     mgtr-ref lidar-pretrain --train D --val D --out F  the LiDAR extractor (``mgtr_ref.lidar_net``)
     mgtr-ref ablation --protocol quick --out DIR     Table III, resumable (``mgtr_ref.ablation``)
+    mgtr-ref merge-lidar | split-lidar | lidar      WOMD-LiDAR files (``mgtr_ref.cli_lidar``)
 
 ``info --json`` prints a JSON list with one object per scenario, with exactly these keys (a
 stable contract for scripts):
@@ -23,6 +24,11 @@ stable contract for scripts):
                             "speed_bump", "driveway"} -> int
     num_dynamic_map_states int   number of dynamic map states (steps with signal data)
     has_lidar              bool  a LiDAR sweep (ours) or WOMD-LiDAR range images are present
+    lidar_frames           int   WOMD-LiDAR frames (field 12; one per step up to the current
+                                 one in WOMD-LiDAR, 11)
+    lidar_lasers_per_frame [[str]] laser names of each frame ("TOP", "FRONT", "SIDE_LEFT",
+                                 "SIDE_RIGHT", "REAR"; frames may hold none)
+    lidar_points           int   points of the sweep the model reads (0 without LiDAR)
 
 Errors (a missing file, a corrupt record) print one line naming the file, the record and its
 byte offset, and exit with status 2; nothing is printed on stdout then. Every command refuses,
@@ -43,11 +49,13 @@ from collections import Counter
 
 from mgtr_ref.ablation.cli import add_command as add_ablation_command
 from mgtr_ref.cli_checks import check_output_file, refuse_overwriting_inputs
+from mgtr_ref.cli_lidar import add_commands as add_lidar_commands
 from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
 from mgtr_ref.lidar_net.cli import add_command as add_pretrain_command
 from mgtr_ref.town.simulate import add_command as add_simulate_command
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
+from mgtr_ref.io.womd_lidar import lasers_per_frame
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
 
@@ -66,6 +74,7 @@ def scenario_summary(scenario: Scenario) -> dict:
     """The ``info --json`` object of one scenario (keys documented in the module docstring)."""
     types = Counter(int(t) for t in scenario.tracks.object_types)
     kinds = Counter(MAP_FEATURE_KINDS[type(f)] for f in scenario.map_features)
+    lasers = lasers_per_frame(scenario)
     return {
         "scenario_id": scenario.scenario_id,
         "num_steps": int(scenario.tracks.valid.shape[1]),
@@ -82,6 +91,9 @@ def scenario_summary(scenario: Scenario) -> dict:
         "map_features_per_type": {k: kinds.get(k, 0) for k in MAP_FEATURE_KINDS.values()},
         "num_dynamic_map_states": int(scenario.signals.num_steps),
         "has_lidar": bool(scenario.has_lidar),
+        "lidar_frames": len(lasers),
+        "lidar_lasers_per_frame": lasers,
+        "lidar_points": 0 if scenario.lidar is None else len(scenario.lidar.points),
     }
 
 
@@ -90,8 +102,15 @@ def _print_summary(s: dict) -> None:
     features = ", ".join(f"{v} {k}" for k, v in s["map_features_per_type"].items() if v)
     predict = ", ".join(f"{p['track_index']} ({p['object_type'][5:].lower()}, "
                         f"{p['difficulty'].lower()})" for p in s["tracks_to_predict"])
+    lidar = "no"
+    if s["has_lidar"]:
+        named = sorted({n for names in s["lidar_lasers_per_frame"] for n in names})
+        lidar = f"{s['lidar_points']} points"
+        if s["lidar_frames"]:
+            lidar += f", {s['lidar_frames']} WOMD-LiDAR frame(s)" + (
+                f" ({', '.join(named)})" if named else "")
     print(f"scenario {s['scenario_id']}: {s['num_steps']} steps, current index "
-          f"{s['current_time_index']}, LiDAR {'yes' if s['has_lidar'] else 'no'}")
+          f"{s['current_time_index']}, LiDAR {lidar}")
     print(f"  tracks: {tracks}; sdc index {s['sdc_track_index']}")
     print(f"  to predict: {predict or 'none'}")
     print(f"  map features: {features or 'none'}; dynamic map states: "
@@ -149,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_simulate_command(sub)
     add_pretrain_command(sub)
     add_ablation_command(sub)
+    add_lidar_commands(sub)
     return parser
 
 

@@ -10,7 +10,8 @@ from mgtr_ref.io.tfrecord import frame_record
 
 INFO_KEYS = {"scenario_id", "num_steps", "current_time_index", "tracks_per_type",
              "sdc_track_index", "tracks_to_predict", "map_features_per_type",
-             "num_dynamic_map_states", "has_lidar"}
+             "num_dynamic_map_states", "has_lidar", "lidar_frames", "lidar_lasers_per_frame",
+             "lidar_points"}
 
 
 def test_info_json_has_the_documented_keys(capsys):
@@ -39,7 +40,7 @@ def test_info_on_the_real_scenario(capsys):
 def test_info_text(capsys):
     assert main(["info", str(SAMPLE_FILE)]) == 0
     out = capsys.readouterr().out
-    assert "scenario handmade_0001: 91 steps, current index 10, LiDAR yes" in out
+    assert "scenario handmade_0001: 91 steps, current index 10, LiDAR 8970 points\n" in out
     assert out.strip().endswith("3 scenario(s) in " + str(SAMPLE_FILE))
 
 

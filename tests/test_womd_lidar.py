@@ -144,3 +144,98 @@ def test_labels_that_do_not_match_the_points_are_refused(town_scene):
     msg.mgtr_lidar_sweep.num_points -= 1
     with pytest.raises(FieldError, match="labels in mgtr_lidar_sweep"):
         decode_scenario(msg.SerializeToString())
+
+
+# ------------------------------------------------------------------ the command line
+@pytest.fixture()
+def town_file(tmp_path, town_scene):
+    path = tmp_path / "town.tfrecord"
+    write_scenarios(path, [town_scene])
+    return path
+
+
+def test_info_reports_frames_and_lasers(town_file, town_scene, capsys):
+    import json
+
+    from mgtr_ref.cli import main
+    assert main(["info", str(town_file), "--json"]) == 0
+    (summary,) = json.loads(capsys.readouterr().out)
+    assert summary["lidar_frames"] == 11
+    assert summary["lidar_lasers_per_frame"] == [[]] * 10 + [["TOP"]]
+    assert summary["lidar_points"] == len(town_scene.lidar.points)
+
+
+def test_split_then_merge_lidar_gives_the_same_file(tmp_path, town_file, capsys):
+    from mgtr_ref.cli import main
+    assert main(["split-lidar", "--data", str(town_file), "--out", str(tmp_path / "s")]) == 0
+    motion = tmp_path / "s" / "motion" / town_file.name
+    lidar = tmp_path / "s" / "lidar" / town_file.name
+    assert main(["merge-lidar", "--motion", str(motion), "--lidar", str(lidar),
+                 "--out", str(tmp_path / "m")]) == 0
+    assert "merged LiDAR into 1 scenario(s)" in capsys.readouterr().out
+    assert (tmp_path / "m" / town_file.name).read_bytes() == town_file.read_bytes()
+    # a LiDAR file given as motion, or motion given as LiDAR: refused, nothing written
+    assert main(["merge-lidar", "--motion", str(motion), "--lidar", str(motion),
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "not a LiDAR record" in capsys.readouterr().err
+    assert main(["merge-lidar", "--motion", str(town_file), "--lidar", str(lidar),
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "holds LiDAR already" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_merge_lidar_names_missing_scenarios(tmp_path, town_scene, capsys):
+    from dataclasses import replace
+
+    from mgtr_ref.cli import main
+    from mgtr_ref.io.tfrecord import TFRecordWriter
+    other = replace(town_scene, scenario_id="other-scene")
+    with TFRecordWriter(tmp_path / "motion.tfrecord") as writer:
+        for scene in (town_scene, other):
+            writer.write(split_record(encode_scenario(scene))[0])
+    with TFRecordWriter(tmp_path / "lidar.tfrecord") as writer:
+        writer.write(split_record(encode_scenario(town_scene))[1])
+    args = ["merge-lidar", "--motion", str(tmp_path / "motion.tfrecord"),
+            "--lidar", str(tmp_path / "lidar.tfrecord"), "--out", str(tmp_path / "out")]
+    assert main(args) == 2
+    assert "1 motion scenario(s) have no LiDAR record: other-scene" in capsys.readouterr().err
+    assert main(args + ["--allow-missing"]) == 0
+    assert "1 scenario(s) kept without LiDAR: other-scene" in capsys.readouterr().out
+    merged = read_scenarios(tmp_path / "out" / "motion.tfrecord")
+    assert [s.has_lidar for s in merged] == [True, False]
+
+
+def test_lidar_export_writes_the_documented_arrays(tmp_path, town_file, town_scene, capsys):
+    from mgtr_ref.cli import main
+    from mgtr_ref.io.lidar_files import EXPORT_ARRAYS
+    out = tmp_path / "points.npz"
+    assert main(["lidar", str(town_file), "--out", str(out)]) == 0
+    saved = np.load(out)
+    assert tuple(saved.files) == EXPORT_ARRAYS and int(saved["frame"]) == 10
+    sweep = town_scene.lidar
+    np.testing.assert_array_equal(saved["label"], sweep.labels)
+    np.testing.assert_array_equal(np.c_[saved["row"], saved["col"]], sweep.pixels)
+    world = np.c_[saved["x"], saved["y"], saved["z"]].astype(np.float64)
+    world = world @ saved["pose"][:3, :3].T + saved["pose"][:3, 3]
+    np.testing.assert_allclose(world, sweep.points_world(), atol=2e-4)
+    assert set(saved["laser"].tolist()) == {LaserName.TOP}
+    assert main(["lidar", str(town_file), "--frame", "11", "--out", str(out)]) == 2
+    assert "has frames 0 to 10" in capsys.readouterr().err
+
+
+def test_predict_runs_on_unlabelled_womd_lidar(tmp_path, town_scene):
+    """A scene as real WOMD-LiDAR gives it (field 12, none of our labels) goes through
+    ``predict`` unchanged: the extractor needs no labels."""
+    from mgtr_ref.cli import main
+    from mgtr_ref.io.tfrecord import TFRecordWriter
+    msg = ScenarioProto.FromString(encode_scenario(town_scene))
+    msg.ClearField("mgtr_lidar_sweep")
+    with TFRecordWriter(tmp_path / "real.tfrecord") as writer:
+        writer.write(msg.SerializeToString())
+    (scene,) = read_scenarios(tmp_path / "real.tfrecord")
+    assert not scene.lidar.labelled and len(scene.lidar.points) == len(town_scene.lidar.points)
+    np.testing.assert_allclose(scene.lidar.points[:, :3], town_scene.lidar.points[:, :3],
+                               atol=1e-4)                          # top-laser frame, like ours
+    assert main(["predict", "--checkpoint", "pretrained", "--data",
+                 str(tmp_path / "real.tfrecord"), "--out", str(tmp_path / "p.npz")]) == 0
+    assert np.load(tmp_path / "p.npz")["trajectory"].shape[1:] == (6, 80, 2)

@@ -102,6 +102,16 @@ def iter_records(path: str | os.PathLike, report: SkipReport | None = None) -> I
             offset = stream.tell()
 
 
+def read_record_at(path: str | os.PathLike, index: int, offset: int) -> bytes:
+    """The data of one record, found by the byte ``offset`` an ``iter_records`` pass gave
+    (``index`` is only for error messages); both checksums are checked."""
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as stream:
+        stream.seek(offset)
+        return _read_one(stream, path, index, offset, size - offset)
+
+
 def _read_one(stream: BinaryIO, path: Path, index: int, offset: int, remaining: int) -> bytes:
     """Read and check the record at the stream position (``remaining`` bytes are left)."""
     header = stream.read(_HEADER.size)

@@ -392,13 +392,25 @@ def sweep_from_frames(blobs: list[bytes], labels: np.ndarray | None, time_index:
 def sweep_of_real_frame(blobs: list[bytes], time_index: int,
                         where: str = "compressed_frame_laser_data") -> LidarSweep:
     """A sweep from real WOMD-LiDAR: the first returns of every laser at step ``time_index``
-    (the last frame if there are fewer), in the vehicle frame, unlabelled (``UNDEFINED``)."""
+    (the last frame if there are fewer), unlabelled (``UNDEFINED``, ``labelled=False``).
+
+    The points are put in the top laser's frame (the vehicle frame if there is no top laser),
+    as our simulated sweeps are: the LiDAR extractor works around the sensor."""
     t = min(time_index, len(blobs) - 1)
-    points = frame_points(blobs[t], f"{where}[{t}]")
+    at = f"{where}[{t}]"
+    points = frame_points(blobs[t], at)
     first = points.select(points.return_index == 1)
-    xyzi = np.concatenate([first.xyz, first.intensity[:, None]], 1).astype(np.float32)
+    to_world = first.pose
+    top = [c for c in parse_frame(blobs[t], at).laser_calibrations if c.name == LaserName.TOP]
+    xyz = first.xyz
+    if top:
+        extrinsic = np.array(top[0].extrinsic.transform, np.float64).reshape(4, 4)
+        to_sensor = np.linalg.inv(extrinsic)
+        xyz = xyz @ to_sensor[:3, :3].T + to_sensor[:3, 3]
+        to_world = first.pose @ extrinsic
+    xyzi = np.concatenate([xyz, first.intensity[:, None]], 1).astype(np.float32)
     return LidarSweep(points=xyzi, labels=np.zeros(len(xyzi), np.uint8),
-                      sensor_to_world=first.pose, time_index=t, labelled=False)
+                      sensor_to_world=to_world, time_index=t, labelled=False)
 
 
 # ---------------------------------------------------------- motion and LiDAR files, by record
@@ -425,6 +437,10 @@ def merge_records(motion: bytes, lidar: bytes, where: str = "record") -> bytes:
     if scene.scenario_id != extra.scenario_id:
         raise FieldError(f"{where}.scenario_id", f"motion scenario {scene.scenario_id!r} and "
                                                  f"LiDAR scenario {extra.scenario_id!r} differ")
+    if not len(extra.compressed_frame_laser_data):
+        raise FieldError(f"{where}.compressed_frame_laser_data",
+                         f"the LiDAR record of scenario {extra.scenario_id} holds no frames "
+                         "(is it a motion record?)")
     if len(scene.compressed_frame_laser_data) or scene.HasField("mgtr_lidar_sweep"):
         raise FieldError(f"{where}.compressed_frame_laser_data",
                          f"scenario {scene.scenario_id} already holds LiDAR data")
@@ -432,3 +448,14 @@ def merge_records(motion: bytes, lidar: bytes, where: str = "record") -> bytes:
     if extra.HasField("mgtr_lidar_sweep"):
         scene.mgtr_lidar_sweep.CopyFrom(extra.mgtr_lidar_sweep)
     return scene.SerializeToString()
+
+
+def lasers_per_frame(scenario: Scenario) -> list[list[str]]:
+    """The laser names of each field-12 frame the scene has in a file (or would have once
+    written: a sweep with a geometry becomes frames 0..its step, the last one TOP)."""
+    if scenario.compressed_frame_laser_data:
+        return [names for names, _ in frame_summary(scenario.compressed_frame_laser_data)]
+    sweep = scenario.lidar
+    if sweep is None or sweep.geometry is None:
+        return []
+    return [[] for _ in range(sweep.time_index)] + [[LaserName.TOP.name]]
