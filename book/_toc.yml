@@ -21,4 +21,5 @@ chapters:
   - file: deviations
   - file: reference
   - file: womd_metrics
+  - file: womd_lidar
   - file: glossary

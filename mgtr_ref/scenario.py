@@ -380,7 +380,10 @@ def sweep_from_range_image(image: np.ndarray, geometry: RangeImageGeometry,
     assert image.shape[:2] == (geometry.height, geometry.width), (image.shape, geometry)
     rows, cols = np.nonzero(image[..., 0] > 0)                       # row-major order
     distance = image[rows, cols, 0].astype(np.float64)               # (N,)
-    xyz = geometry.directions()[rows, cols] * distance[:, None]      # (N, 3) sensor frame
+    inclination, azimuth = geometry.row_inclinations(), geometry.column_azimuths()
+    flat = np.cos(inclination)[rows] * distance                      # (N,) range in x-y
+    xyz = np.stack([np.cos(azimuth)[cols] * flat, np.sin(azimuth)[cols] * flat,
+                    np.sin(inclination)[rows] * distance], axis=1)   # (N, 3) sensor frame
     points = np.concatenate([xyz, image[rows, cols, 1:2]], axis=1).astype(np.float32)
     if labels is None:
         labels = np.zeros(len(rows), np.uint8)

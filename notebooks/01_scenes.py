@@ -124,6 +124,66 @@ print("identical:", all(scenarios_equal(a, b) for a, b in zip(scenes, again)))
 print("a changed scene is not:", scenarios_equal(scenes[0], scenes[1]))
 
 # %% [markdown]
+# ## LiDAR in the file: WOMD-LiDAR range images (field 12)
+# WOMD-LiDAR adds to a scene, for each of its first 11 steps, a *frame*: the car's pose and,
+# per laser, a **range image**: one row per beam, one column per firing azimuth, the range of
+# each ray's return in its pixel (0: no return), then intensity, elongation and a no-label-zone
+# flag. The images are quantised, delta encoded and zlib compressed (the book's *WOMD-LiDAR*
+# page has every field and convention). The sample town writes its roof LiDAR exactly so,
+# which is why Waymo's own utilities read our files. We decode the current frame of a town scene
+# straight from the record:
+
+# %%
+from mgtr_ref.io import womd_lidar
+from mgtr_ref.io.tfrecord import iter_records
+from mgtr_ref.io.womd_schema import ScenarioProto
+
+TOWN = "../data_samples/town/samples.tfrecord-00000-of-00001"
+stored = ScenarioProto.FromString(next(iter_records(TOWN)).data)
+frames = list(stored.compressed_frame_laser_data)
+print(len(frames), "frames; lasers in each:", [names for names, _ in womd_lidar.frame_summary(frames)])
+frame = womd_lidar.parse_frame(frames[10], "frame 10")
+image, geometry, pixel_pose = womd_lidar.laser_range_image(frame, 0, 1, "frame 10")
+print("range image (H, W, C):", image.shape, "channels", womd_lidar.RANGE_CHANNELS)
+print("pixel poses (H, W, 6):", pixel_pose.shape, "channels", womd_lidar.POSE_CHANNELS)
+print(f"beams from {np.degrees(geometry.beam_inclinations[0]):.1f} to "
+      f"{np.degrees(geometry.beam_inclinations[-1]):.1f} degrees; {geometry.width} azimuths")
+
+# %% [markdown]
+# Row 0 is the highest beam, column 0 looks just left of straight back, and the columns turn
+# clockwise, so straight ahead is the middle column. Every pixel with a range is one point:
+
+# %%
+points = womd_lidar.frame_points(frames[10])
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
+shown = axes[0].imshow(np.where(image[..., 0] > 0, image[..., 0], np.nan), aspect="auto",
+                       cmap="viridis", interpolation="nearest")
+axes[0].set_xticks([0, 256, 512, 768, 1023], ["back", "left", "ahead", "right", "back"])
+axes[0].set_xlabel("column (firing azimuth)")
+axes[0].set_ylabel("row (beam, highest first)")
+axes[0].set_title("TOP laser, first return: range (white: no return)")
+fig.colorbar(shown, ax=axes[0], label="range (m)")
+axes[1].scatter(points.xyz[:, 0], points.xyz[:, 1], s=0.2, c=points.xyz[:, 2], cmap="viridis")
+axes[1].set_aspect("equal")
+axes[1].set_xlabel("x (m, vehicle frame, forward)")
+axes[1].set_ylabel("y (m, left)")
+axes[1].set_title(f"its {len(points.xyz)} points, coloured by height")
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Check:** the points decoded from the file are the scene's sweep (`scene.lidar`, which the
+# reader builds from the same range image and holds in the sensor frame), to a fraction of a
+# millimetre, in the same order:
+
+# %%
+town_scene = read_scenarios(TOWN)[0]
+gap = np.abs(points.xyz_world() - town_scene.lidar.points_world()).max()
+print("points:", len(points.xyz), "=", len(town_scene.lidar.points), "; largest gap (m):",
+      f"{gap:.1e}")
+assert len(points.xyz) == len(town_scene.lidar.points) and gap < 1e-4
+
+# %% [markdown]
 # ## A picture
 # `draw_scenario` shows the map (lane centres dotted, white and yellow road lines, kerbs in
 # black, hatched crosswalks, a speed bump in orange, a driveway with its stop sign), agents as
@@ -165,6 +225,8 @@ plt.show()
 #   states and an optional LiDAR sweep.
 # * `mgtr_ref.io` reads and writes WOMD TFRecords without TensorFlow, checks every CRC, and
 #   round-trips exactly.
+# * LiDAR lives in field 12 as WOMD-LiDAR range images: one row per beam, one column per
+#   azimuth, a range per pixel; `mgtr_ref.io.womd_lidar` decodes them as Waymo's tools do.
 #
 # ## Exercises
 # 1. Which agents of `scene` are invalid at some step, and at which steps? Why would WOMD have

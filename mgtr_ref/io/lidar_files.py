@@ -10,7 +10,7 @@ of one scenario to an ``.npz`` file for other tools.
 Errors name the file and record; nothing is written unless every input is consistent, and
 every output file appears whole or not at all (``TFRecordWriter``).
 
-Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 
 Deviations from the paper: none (not part of the paper).
 """

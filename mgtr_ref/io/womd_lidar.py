@@ -20,7 +20,7 @@ This module does what Waymo's own utilities do (their ``delta_encoder`` and
 * ``encode_frames`` / ``sweep_from_frames``: our simulated sweep written as a top-laser range
   image (so Waymo's tools read our files), and read back.
 
-Taught in notebook 05b (``notebooks/05b_lidar_extractor.ipynb``).
+Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 
 Deviations from the paper: none (the paper uses WOMD-LiDAR as released). Our per-point labels
 are not part of WOMD-LiDAR and stay in our own field (``book/deviations.md``, row 1).
@@ -223,8 +223,10 @@ def _calibrations(frame, where: str) -> dict:
     return {int(c.name): c for c in frame.laser_calibrations}
 
 
-def laser_range_image(frame, laser_index: int, return_index: int, where: str):
-    """(image, geometry, pixel pose image or None) of one return of one laser of a frame."""
+def laser_range_image(frame, laser_index: int, return_index: int, where: str,
+                      pixel_poses: bool = True):
+    """(image, geometry, pixel pose image or None) of one return of one laser of a frame
+    (the pixel poses are those of a top laser, unless ``pixel_poses`` is False)."""
     laser = frame.lasers[laser_index]
     name = _laser_name(laser.name)
     at = f"{where}.lasers[{laser_index}] ({name})"
@@ -237,7 +239,7 @@ def laser_range_image(frame, laser_index: int, return_index: int, where: str):
     geometry = _geometry(calibration, image.shape[0], image.shape[1], frame_pose(frame, where),
                          f"{where}.laser_calibrations[{name}]")
     pixel_pose = None
-    if laser.name == LaserName.TOP:   # Waymo corrects only the top laser for the car's motion
+    if pixel_poses and laser.name == LaserName.TOP:   # only the top laser has them
         pixel_pose = decompress(laser.ri_return1.range_image_pose_delta_compressed,
                                 f"{at}.ri_return1.range_image_pose_delta_compressed")
         if pixel_pose.shape != image.shape[:2] + (6,):
@@ -381,7 +383,7 @@ def sweep_from_frames(blobs: list[bytes], labels: np.ndarray | None, time_index:
     found = [i for i, laser in enumerate(frame.lasers) if laser.name == laser_name]
     if not found:
         raise FieldError(f"{at}.lasers", f"no {_laser_name(laser_name)} laser")
-    image, geometry, _ = laser_range_image(frame, found[0], 1, at)
+    image, geometry, _ = laser_range_image(frame, found[0], 1, at, pixel_poses=False)
     count = int((image[..., 0] > 0).sum())
     if labels is not None and len(labels) != count:
         raise FieldError(f"{at}.lasers[{found[0]}].ri_return1",

@@ -63,7 +63,9 @@ def check_scenario(scenario: Scenario) -> None:
     """Raise ``FieldError`` unless the scene is usable: steps agree, indices are in range."""
     num_agents, num_steps = scenario.tracks.valid.shape
     if num_agents == 0:
-        raise FieldError("tracks", "the scenario has no tracks")
+        hint = (" (a WOMD-LiDAR record: merge it into its motion file with mgtr-ref "
+                "merge-lidar)" if scenario.has_lidar else "")
+        raise FieldError("tracks", "the scenario has no tracks" + hint)
     if len(scenario.timestamps_seconds) not in (0, num_steps):
         raise FieldError("timestamps_seconds", f"{len(scenario.timestamps_seconds)} "
                          f"timestamps for {num_steps} states per track")
