@@ -220,7 +220,7 @@ else:
 # * A small pillar + height network, pretrained on simulated sweeps and frozen, gives every
 #   voxel 32 features and a predicted class; with the centre, that is the paper's 57-d V.
 # * These are the features every LiDAR token is made of (`mgtr_ref.inputs.lidar_voxels`).
-# * On towns it never saw it segments well (per-point mIoU 0.709 on the validation towns, 0.822
+# * On towns it never saw it segments well (per-point mIoU 0.709 on the validation towns, 0.814
 #   on the sample towns); on a real sweep it finds the road and the walls but not the cars: a
 #   simulator-to-real gap, not a bug.
 #
