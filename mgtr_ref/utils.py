@@ -88,3 +88,25 @@ def read_npz(path, error: type[Exception]) -> dict[str, np.ndarray]:
             return {name: f[name] for name in f.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise error(f"{path}: cannot read as .npz: {exc}") from exc
+
+
+def doc_part(obj, start: str, end: str | None = "Taught in notebook") -> str:
+    """The paragraphs of ``obj``'s docstring from the one that begins with ``start`` up to the
+    one that begins with ``end`` (not included; ``None``: to the end). Notebooks print the
+    documentation they discuss with it, found by its words rather than by its position, so a
+    new paragraph cannot silently cut a table off. A ``ValueError`` names a missing paragraph."""
+    paragraphs = (obj.__doc__ or "").split("\n\n")
+    starts = [i for i, p in enumerate(paragraphs) if p.lstrip().startswith(start)]
+    if not starts:
+        raise ValueError(f"no paragraph of {getattr(obj, '__name__', obj)}'s docstring "
+                         f"begins with {start!r}")
+    first = starts[0]
+    stop = len(paragraphs)
+    if end is not None:
+        ends = [i for i in range(first + 1, len(paragraphs))
+                if paragraphs[i].lstrip().startswith(end)]
+        if not ends:
+            raise ValueError(f"no paragraph after {start!r} in {getattr(obj, '__name__', obj)}"
+                             f"'s docstring begins with {end!r}")
+        stop = ends[0]
+    return "\n\n".join(paragraphs[first:stop])

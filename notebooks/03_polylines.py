@@ -37,7 +37,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.utils import doc_part, seed_everything
 
 rng = seed_everything(0)
 
@@ -102,7 +102,7 @@ plt.show()
 # we follow MTR's list (with its pedestrian one-hot typo fixed) plus a validity flag:
 
 # %%
-print(inspect.getmodule(agent_polylines).__doc__.split("\n\n")[2])
+print(doc_part(inspect.getmodule(agent_polylines), "Each agent's last", "Invalid steps"))
 
 # %% [markdown]
 # Short tracks are zero-padded: a step where the agent was not observed is all zeros, and its

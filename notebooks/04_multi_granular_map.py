@@ -34,7 +34,7 @@ import inspect
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.utils import doc_part, seed_everything
 
 rng = seed_everything(0)
 
@@ -91,7 +91,7 @@ plt.show()
 # Position, direction, curvature, speed limit, type and the lane's current signal:
 
 # %%
-print(inspect.getmodule(map_polylines).__doc__.split("\n\n")[3])
+print(doc_part(inspect.getmodule(map_polylines), "Per point", "The token position"))
 
 # %%
 lanes = [f for f in scene.map_features if isinstance(f, LaneCenter)]

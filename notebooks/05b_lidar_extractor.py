@@ -36,7 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.utils import doc_part, seed_everything
 
 rng = seed_everything(0)
 
@@ -52,7 +52,7 @@ from mgtr_ref.lidar_net import voxelize as voxelize_module
 from mgtr_ref.lidar_net.voxelize import VoxelGrid, voxelize
 from mgtr_ref.scenario import LidarClass
 
-print(voxelize_module.__doc__.split("\n\n")[1])
+print(doc_part(voxelize_module, "The paper's extractor", "Labels (training)"))
 
 # %%
 scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
@@ -84,7 +84,7 @@ print("voxel", voxels.keys[busiest].tolist(), "holds", count, "points; log(1 + n
 from mgtr_ref.lidar_net import network
 from mgtr_ref.lidar_net.network import LidarSegNet
 
-print(network.__doc__.split("\n\n")[1])
+print(doc_part(network, "The paper takes", "Shapes:"))
 print(inspect.getsource(LidarSegNet.forward))
 
 # %% [markdown]

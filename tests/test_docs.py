@@ -42,3 +42,15 @@ def test_modules_name_the_notebooks_that_teach_them():
     notebooks = {p.name for p in (ROOT / "notebooks").glob("[0-9]*.ipynb")}
     assert set(named) <= notebooks, sorted(set(named) - notebooks)
     assert notebooks <= set(named), sorted(notebooks - set(named))
+
+
+def test_doc_part_finds_paragraphs_by_their_words():
+    import pytest
+
+    from mgtr_ref.inputs import map_polylines
+    from mgtr_ref.utils import doc_part
+    part = doc_part(map_polylines, "Per point", "The token position")
+    assert part.startswith("Per point") and "The token position" not in part
+    assert "====" in part                                   # the feature table comes with it
+    with pytest.raises(ValueError, match="begins with 'No such'"):
+        doc_part(map_polylines, "No such")
