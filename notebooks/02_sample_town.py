@@ -73,11 +73,21 @@ for edge in net.getEdges():  # what the map does NOT show: sidewalks and footpat
         if lane.allows("pedestrian") and not lane.allows("passenger"):
             shape = np.asarray(lane.getShape())
             foot = edge.getID().startswith("footpath")
-            ax.plot(*shape[:, :2].T, color="#2e7d32" if foot else "#ff8f00",
-                    lw=2.5 if foot else 1.0, alpha=0.8)
+            ax.plot(*shape[:, :2].T, color="#2e7d32" if foot else "#8e24aa",
+                    lw=2.5 if foot else 1.0, ls="-" if foot else "--", alpha=0.9)
+handles = [plt.Line2D([], [], color="#9e9e9e", lw=1, label="lane centre (map)"),
+           plt.Line2D([], [], color="#f9a825", lw=1.5, label="road line (map)"),
+           plt.Line2D([], [], color="k", lw=1.5, label="road edge / kerb (map)"),
+           plt.Rectangle((0, 0), 1, 1, color="#90caf9", label="crosswalk (map)"),
+           plt.Line2D([], [], color="#c62828", marker="o", ls="", label="stop sign (map)"),
+           plt.Line2D([], [], color="#8e24aa", lw=1.5, ls="--", label="sidewalk (not in map)"),
+           plt.Line2D([], [], color="#2e7d32", lw=2.5, label="footpath (not in map)")]
+ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
 ax.set_aspect("equal")
-ax.set_title("WOMD map features (grey lanes, yellow lines, black kerbs, blue crosswalks)\n"
-             "and what the map leaves out: sidewalks (orange), footpaths (green)")
+ax.set_xlabel("x (m)")
+ax.set_ylabel("y (m)")
+ax.set_title("WOMD map features, and what the map leaves out")
+fig.tight_layout()
 plt.show()
 
 # %% [markdown]
