@@ -40,24 +40,27 @@ from mgtr_ref.utils import seed_everything
 
 rng = seed_everything(0)
 
+# %% [markdown]
+# We look inside a **trained** encoder: the shipped full model (`load_checkpoint("pretrained")`,
+# the `small` preset trained on the sample town; notebook 12 shows what it predicts), on a
+# sample-town scene, whose LiDAR sees cones, walkable ground and trees that the map does not.
+
 # %%
-from mgtr_ref.inputs import config as input_config
 from mgtr_ref.inputs.sample import collate, scene_samples
 from mgtr_ref.io import read_scenarios
-from mgtr_ref.model import config as model_config
-from mgtr_ref.model.encoder import MGTREncoder
+from mgtr_ref.training import load_checkpoint
 
-scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
-inputs = input_config.laptop()
+model = load_checkpoint("pretrained")
+encoder, inputs = model.encoder, model.config.inputs
+scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
 batch = collate(scene_samples(scene, inputs), inputs)
-encoder = MGTREncoder(inputs, model_config.laptop()).eval()
 tokens, positions, mask = encoder.tokens(batch)
 print("tokens (B, N, C):", tuple(tokens.shape), " real tokens in sample 0:", int(mask[0].sum()))
 
 # %% [markdown]
 # ## κ: the k nearest tokens
 # Found once per sample (3-D distance between token positions, the token itself included) and
-# reused by every layer. Padded tokens are never neighbours. This notebook runs the `laptop`
+# reused by every layer. Padded tokens are never neighbours. The shipped model is the `small`
 # preset, which keeps $k = 16$ of the paper's 32 to fit 2 CPU cores (`model.config.paper()`
 # has 32); the maths is the same for any $k$.
 
@@ -75,15 +78,20 @@ pos0 = positions[0].numpy()
 queries = {"target agent": 0, "a map token": a + 5, "a LiDAR token": a + m + 7}
 fig, ax = plt.subplots(figsize=(7, 7))
 real = mask[0].numpy()
-ax.plot(*pos0[a:a + m][real[a:a + m], :2].T, ".", color="0.8", ms=3, label="map tokens")
-ax.plot(*pos0[a + m:][real[a + m:], :2].T, "s", color="0.85", ms=2, label="LiDAR tokens")
-ax.plot(*pos0[:a][real[:a], :2].T, "^", color="0.5", ms=5, label="agent tokens")
+ax.plot(*pos0[a:a + m][real[a:a + m], :2].T, ".", color="#78909c", ms=3, label="map tokens")
+ax.plot(*pos0[a + m:][real[a + m:], :2].T, "s", color="#ffb74d", ms=2.5, label="LiDAR tokens")
+ax.plot(*pos0[:a][real[:a], :2].T, "^", color="k", ms=5, label="agent tokens")
 for (name, q), color in zip(queries.items(), ["#d81b60", "#1e88e5", "#43a047"], strict=True):
     nbr = index[0, q][valid[0, q]].numpy()
     for j in nbr:
         ax.plot(*np.stack([pos0[q, :2], pos0[j, :2]]).T, color=color, lw=0.6, alpha=0.7)
     ax.plot(*pos0[q, :2], "o", color=color, ms=8, label=f"{name} and its {len(nbr)} neighbours")
+context = np.vstack([pos0[a:][real[a:], :2], np.zeros((1, 2))])         # map, LiDAR, target
+ax.set_xlim(context[:, 0].min() - 8, context[:, 0].max() + 8)            # far agents: off it
+ax.set_ylim(context[:, 1].min() - 8, context[:, 1].max() + 8)
 ax.set_aspect("equal")
+ax.set_xlabel("x (m, target agent's frame: forward)")
+ax.set_ylabel("y (m, left)")
 ax.legend(fontsize=8, loc="lower left")
 ax.set_title("local neighbourhoods κ, in the target agent's frame")
 plt.show()
@@ -146,22 +154,41 @@ for n in (1000, 2000):
 
 # %% [markdown]
 # ## Attention weights
-# The weights of the target agent over its neighbours in the first layer (this encoder is
-# *untrained*: the weights only show the mechanism; training arrives with the decoder).
+# The weights of the target agent over its neighbours, in the first and in the last layer of
+# the trained encoder (mean over the heads), each neighbour drawn as its kind. An untrained
+# layer spreads them almost evenly (about $1/k$ each). In the trained one the first layer is
+# still close to even (its tokens only know themselves); by the last layer, once every token
+# carries what its own neighbours told it, the target gives a few map tokens ahead of it
+# several times the even share.
 
 # %%
 with torch.no_grad():
-    weights = layer.attention_weights(tokens, pe, index, valid)        # (B, N, heads, k)
-w = weights[0, 0].mean(0).numpy()                                        # mean over heads
+    x, per_layer = tokens, []
+    for enc_layer in encoder.layers:                                       # as forward does
+        per_layer.append(enc_layer.attention_weights(x, pe, index, valid)[0, 0].mean(0).numpy())
+        x = enc_layer(x, pe, index, valid, mask)
 nbr = index[0, 0].numpy()
-fig, ax = plt.subplots(figsize=(6, 5))
-sc = ax.scatter(*pos0[nbr, :2].T, c=w, s=60 * w / w.max() + 5, cmap="viridis")
-ax.plot(0, 0, "o", color="#d81b60", ms=9)
-plt.colorbar(sc, label="attention weight (mean over heads)")
-ax.set_aspect("equal")
-ax.set_title("target agent's attention over its neighbours (layer 1, untrained)")
+kind = np.where(nbr < a, "agent", np.where(nbr < a + m, "map", "LiDAR"))
+top = max(w.max() for w in per_layer)
+fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharex=True, sharey=True)
+for ax, j in zip(axes, (0, len(per_layer) - 1), strict=True):
+    w = per_layer[j]
+    for name, marker in (("agent", "^"), ("map", "o"), ("LiDAR", "s")):
+        sel = kind == name
+        sc = ax.scatter(*pos0[nbr[sel], :2].T, c=w[sel], s=300 * w[sel] / top + 10,
+                        marker=marker, cmap="viridis", vmin=0, vmax=top, label=f"{name} token")
+    ax.plot(0, 0, "*", color="#d81b60", ms=14, label="target agent")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, target agent's frame)")
+    ax.set_title(f"layer {j + 1} of {len(per_layer)}: largest weight {w.max():.2f}")
+axes[0].set_ylabel("y (m)")
+axes[0].legend(fontsize=8, loc="best")
+fig.colorbar(sc, ax=axes, label="attention weight (mean over heads)")
 plt.show()
-print("weights sum to one over the neighbours:", np.isclose(w.sum(), 1.0))
+print("weights sum to one over the neighbours:", all(np.isclose(w.sum(), 1.0) for w in per_layer))
+print(f"uniform would be {1 / len(nbr):.3f}; largest weight per layer:",
+      [round(float(w.max()), 3) for w in per_layer])
+print("neighbours by kind:", {name: int((kind == name).sum()) for name in ("agent", "map", "LiDAR")})
 
 # %% [markdown]
 # ## Future state enhancement
@@ -179,7 +206,14 @@ loss = future_state_loss(out.future_states, batch.agent_future, batch.agent_futu
                          batch.agent_token_mask)
 print("future states (B, A, T, 4):", tuple(out.future_states.shape),
       " future-aware agent tokens (B, A, C):", tuple(out.agent_tokens.shape))
-print(f"untrained L1 future loss: {loss.item():.1f}")
+from mgtr_ref.model.encoder import MGTREncoder
+
+with torch.no_grad():
+    torch.manual_seed(0)
+    untrained = MGTREncoder(inputs, model.config.encoder).eval()(batch)
+before = future_state_loss(untrained.future_states, batch.agent_future,
+                           batch.agent_future_mask, batch.agent_token_mask)
+print(f"L1 future loss on this scene: untrained {before.item():.1f}, trained {loss.item():.1f}")
 
 # %% [markdown]
 # ## Summary
