@@ -162,12 +162,13 @@ def scene_extent(scenario: Scenario, t: int, margin: float = 15.0) -> tuple[floa
 
 
 def target_extent(scenario: Scenario, predictions: dict | None = None,
-                  margin: float = 10.0) -> tuple[float, ...]:
-    """(xmin, xmax, ymin, ymax): a square around the tracks to predict, their whole valid
-    paths and any predicted trajectories (``draw_predictions``' dict), ``margin`` m wider:
-    the zoom at which six modes per agent stay legible."""
+                  margin: float = 10.0, tracks: list[int] | None = None) -> tuple[float, ...]:
+    """(xmin, xmax, ymin, ymax): a square around the tracks to predict (or ``tracks``, track
+    indices), their whole valid paths and any predicted trajectories (``draw_predictions``'
+    dict), ``margin`` m wider: the zoom at which six modes per agent stay legible."""
+    keep = tracks if tracks is not None else (
+        [r.track_index for r in scenario.tracks_to_predict] or [scenario.sdc_track_index])
     tracks = scenario.tracks
-    keep = [r.track_index for r in scenario.tracks_to_predict] or [scenario.sdc_track_index]
     parts = [tracks.states[keep][tracks.valid[keep]][:, :2]]
     parts += [np.asarray(t).reshape(-1, 2) for t, _ in (predictions or {}).values()]
     xy = np.concatenate(parts)

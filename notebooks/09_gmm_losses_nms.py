@@ -178,19 +178,21 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # shaped only by the weights they share.
 
 # %%
-from mgtr_ref.viz import draw_scenario
+from mgtr_ref.viz import draw_scenario, target_extent
 
 scene = scenes[0]
 index_of = {int(t): i for i, t in enumerate(scene.tracks.ids)}
 rows = [r for r in range(len(pred)) if str(pred.scenario_id[r]) == scene.scenario_id]
 shown = {index_of[int(pred.track_id[r])]: (pred.trajectory[r], pred.score[r]) for r in rows}
-fig, ax = plt.subplots(figsize=(7, 7))
-draw_scenario(scene, ax, predictions=shown, legend=False)
-points = np.concatenate([pred.trajectory[r].reshape(-1, 2) for r in rows])
-low, high = points.min(0) - 8, points.max(0) + 8
-ax.set_xlim(low[0], high[0])
-ax.set_ylim(low[1], high[1])
-ax.set_title("6 predicted trajectories per agent (orange) after the short training")
+one = next(iter(shown))                                                   # one target agent
+fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
+draw_scenario(scene, axes[0], predictions=shown, legend=False,
+              extent=target_extent(scene, shown))
+axes[0].set_title("6 predicted trajectories per agent (orange) after the short training")
+draw_scenario(scene, axes[1], predictions={one: shown[one]}, legend=False,
+              extent=target_extent(scene, {one: shown[one]}, margin=4, tracks=[one]))
+axes[1].set_title(f"agent {one} alone: its 6 modes and its true future (dashed)")
+fig.tight_layout()
 plt.show()
 
 # %% [markdown]

@@ -76,16 +76,22 @@ print(result.table())
 # op's output and is left out of the averages, never counted as -1.
 
 # %%
-from mgtr_ref.viz import draw_scenario
+from mgtr_ref.viz import draw_scenario, target_extent
 
 scene = scenes[0]
 rows = np.flatnonzero(predictions.scenario_id == scene.scenario_id)
 index_of = {int(i): k for k, i in enumerate(scene.tracks.ids)}
 shown = {index_of[int(predictions.track_id[r])]:
          (predictions.trajectory[r], predictions.score[r]) for r in rows}
-fig, ax = plt.subplots(figsize=(7, 7))
-draw_scenario(scene, ax, predictions=shown, legend=False)
-ax.set_title("noisy predictions (orange, width = score) and the true futures (dashed)")
+one = next(iter(shown))                                                   # one target agent
+fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
+draw_scenario(scene, axes[0], predictions=shown, legend=False,
+              extent=target_extent(scene, shown))
+axes[0].set_title("noisy predictions of every target (orange, width = score)")
+draw_scenario(scene, axes[1], predictions={one: shown[one]}, legend=False,
+              extent=target_extent(scene, {one: shown[one]}, margin=4, tracks=[one]))
+axes[1].set_title(f"agent {one} alone: its 6 modes and its true future (dashed)")
+fig.tight_layout()
 plt.show()
 
 # %% [markdown]

@@ -44,3 +44,16 @@ def test_demo_scores_the_sample_town_against_constant_velocity(tmp_path, capsys)
     assert saved["trajectory"].shape[1:] == (6, 80, 2)
     assert main(["predict", "--checkpoint", "nowhere.pt", "--data", TOWN, "--out",
                  str(tmp_path / "q.npz")]) == 2
+
+
+def test_target_extent_frames_the_tracks_it_is_given(sample_scene):
+    from mgtr_ref.viz import target_extent
+    tracks = sample_scene.tracks
+    one = sample_scene.tracks_to_predict[0].track_index
+    x0, x1, y0, y1 = target_extent(sample_scene, margin=2.0, tracks=[one])
+    path = tracks.states[one][tracks.valid[one], :2]
+    assert (path[:, 0] >= x0).all() and (path[:, 0] <= x1).all()
+    assert (path[:, 1] >= y0).all() and (path[:, 1] <= y1).all()
+    assert x1 - x0 == y1 - y0 >= 40.0                                  # square, at least 40 m
+    every = target_extent(sample_scene, margin=2.0)
+    assert every[1] - every[0] >= x1 - x0                              # all targets: no smaller
