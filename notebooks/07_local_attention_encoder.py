@@ -118,6 +118,38 @@ from mgtr_ref.model.local_attention import LocalAttentionLayer, allowed_from_knn
 print(inspect.getsource(dense_attention))
 
 # %% [markdown]
+# ## The positional encoding PE
+# Attention compares features; by itself it does not know *where* the tokens are. So a
+# positional encoding of each token's $(x, y)$ in metres is added to the queries and the keys
+# (not to the values: where a neighbour is decides how much it is heard, not what it says).
+# The paper does not give $PE$; we use MTR's sine encoding: each coordinate $u$ fills $d/2$
+# channels with sines and cosines of $2\pi u / \lambda_j$, the wavelengths $\lambda_j =
+# 10000^{2\lfloor j/2 \rfloor/(d/2)}$ m running from 1 m to thousands of metres:
+#
+# $$ PE_{2i}(u) = \sin\!\big(2\pi u / \lambda_{2i}\big),\qquad PE_{2i+1}(u) = \cos\!\big(2\pi
+#    u / \lambda_{2i}\big),\qquad PE(x, y) = [PE(y), PE(x)] \in \mathbb{R}^{d}. $$
+#
+# Short wavelengths tell neighbours a metre apart from each other, long ones keep far tokens
+# apart without repeating. The dot product of two encodings depends on the offset between the
+# positions, which is what lets a query score a key by where it is relative to itself:
+
+# %%
+from mgtr_ref.model.positional_encoding import sine_encoding
+
+d = tokens.shape[-1]
+offsets = torch.tensor([0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0])
+for origin in (0.0, 37.0):
+    here = sine_encoding(torch.tensor([[origin, 0.0]]), d)                 # (1, d)
+    there = sine_encoding(torch.stack([origin + offsets, torch.zeros(8)], 1), d)   # (8, d)
+    print(f"PE({origin:4.1f} m) . PE({origin:4.1f} m + offset), offsets {offsets.tolist()}:",
+          [round(float(v), 1) for v in there @ here[0]])
+
+# %% [markdown]
+# The two rows are equal: only the offset matters, not where the pair is. The product is
+# largest for the same place ($d/2$) and falls fastest within the first metre, where the short
+# wavelengths stop agreeing; the long ones keep it falling slowly over tens of metres.
+
+# %% [markdown]
 # ## The local layer
 # The $N \times N$ mask wastes work: each row has only $k$ allowed keys. The local layer
 # projects keys and values once per token and computes the same function in one of two forms.
@@ -131,8 +163,6 @@ print(inspect.getsource(dense_attention))
 # On the kNN mask it must equal the dense reference.
 
 # %%
-from mgtr_ref.model.positional_encoding import sine_encoding
-
 print(inspect.getsource(LocalAttentionLayer._attend))
 print(inspect.getsource(LocalAttentionLayer._attend_spread))
 layer = encoder.layers[0]

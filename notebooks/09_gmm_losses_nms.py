@@ -88,6 +88,41 @@ from mgtr_ref.model.losses import assign_modes
 print(inspect.getsource(assign_modes))
 
 # %% [markdown]
+# ## The whole loss, term by term
+# For one sample (a target agent with true future $y_t$, valid steps $m_t \in \{0, 1\}$,
+# $t = 1 \dots T$) and one decoder layer $j$, let $k^*$ be its assigned mode and
+# $\mu_t, \sigma_{x,t}, \sigma_{y,t}, \rho_t, \hat v_t$ that mode's outputs at step $t$, with
+# $d_t = y_t - \mu_t$:
+#
+# $$ \mathcal L_{GMM}^j = \sum_t m_t \Big[\log 2\pi + \log\sigma_{x,t} + \log\sigma_{y,t}
+#    + \tfrac12\log(1-\rho_t^2) + \frac{1}{2(1-\rho_t^2)}\Big(\frac{d_{x,t}^2}{\sigma_{x,t}^2}
+#    + \frac{d_{y,t}^2}{\sigma_{y,t}^2} - \frac{2\rho_t d_{x,t} d_{y,t}}{\sigma_{x,t}
+#    \sigma_{y,t}}\Big)\Big] $$
+#
+# (with $\log\sigma$ clipped to $[-1.609, 5]$ and $\rho$ to $[-0.5, 0.5]$, as MTR),
+#
+# $$ \mathcal L_{vel}^j = \sum_t m_t \,\lVert \hat v_t - v_t \rVert_1, \qquad
+#    \mathcal L_{cls}^j = -\log \frac{e^{p_{k^*}}}{\sum_k e^{p_k}} $$
+#
+# (the velocity term is MTR's; the classifier's target is the assigned mode). The
+# future-state head of notebook 7 adds, over the sample's agents $a$ with a valid future
+# ($A'$ of them), the L1 of every predicted state $\hat s_{a,t} = (x, y, v_x, v_y)$:
+#
+# $$ \mathcal L_{aux} = \frac{1}{A'} \sum_a \sum_t m_{a,t} \lVert \hat s_{a,t} - s_{a,t}
+#    \rVert_1 . $$
+#
+# **Deep supervision**: every one of the $J$ decoder layers predicts and is trained, and the
+# layer losses are averaged; each term is averaged over the batch's samples that have a valid
+# future:
+#
+# $$ \mathcal L = w_{aux}\mathcal L_{aux} + \frac1J \sum_{j=1}^{J}\big(w_{GMM}\mathcal
+#    L_{GMM}^j + w_{vel}\mathcal L_{vel}^j + w_{cls}\mathcal L_{cls}^j\big), \qquad
+#    w_{GMM} = w_{cls} = w_{aux} = 1,\ w_{vel} = 0.5 . $$
+#
+# `mgtr_loss` is exactly this; its parts come back by name (`total`, `gmm`, `velocity`,
+# `cls`, `aux`), which is what the training log prints.
+
+# %% [markdown]
 # ## NMS: 6 distinct trajectories out of K
 # Greedy: take the most probable candidate, drop all candidates whose endpoints are within
 # 2.5 m of it, repeat six times.
