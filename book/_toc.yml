@@ -1,6 +1,7 @@
 format: jb-book
 root: intro
 chapters:
+  - file: notebooks/00_overview
   - file: notebooks/01_scenes
   - file: notebooks/02_sample_town
   - file: notebooks/03_polylines

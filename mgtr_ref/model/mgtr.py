@@ -8,7 +8,8 @@ every two epochs after epoch 20: at epochs 22, 24, 26, 28 as MTR reads it).
 ``MGTR.forward`` returns the encoder's and decoder's outputs; ``loss`` the training loss;
 ``predict`` the project's ``Predictions`` in the world frame.
 
-Taught in notebook 08 (``notebooks/08_intention_goals_decoder.ipynb``).
+Taught in notebook 00 (``notebooks/00_overview.ipynb``), the whole model on one scene, and in
+notebook 08 (``notebooks/08_intention_goals_decoder.ipynb``).
 
 Deviations from the paper: see the components' docstrings and ``book/deviations.md``.
 """

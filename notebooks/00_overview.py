@@ -1,0 +1,252 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 0. The whole model in one sitting
+#
+# **What MGTR is.** Given 1.1 s of a driving scene (every agent's past states, the map and one
+# LiDAR sweep from the self-driving car), MGTR predicts, for each agent it is asked about, six
+# possible futures over the next 8 s, each a sequence of 2-D Gaussians with a probability. Its
+# three ideas are in its name and in the paper's Table III: context at **several
+# granularities** (map polylines of 5 m and 10 m, LiDAR voxels of 0.8 m and 1.6 m), context
+# chosen by **where the agent is heading** (motion-aware context search), and a
+# **Transformer** whose encoder attends locally and whose decoder starts from intention goals.
+#
+# This notebook runs one scene through the whole model, printing the shape at every step, so
+# that each later notebook is one box of a picture you have already seen. Nothing here is
+# re-implemented: every line calls the `mgtr_ref` package.
+#
+# | notebook | module | paper |
+# |---|---|---|
+# | 01 scenes, 02 the sample town | `mgtr_ref.scenario`, `mgtr_ref.io`, `mgtr_ref.town` | Sec. IV-A |
+# | 03 agent polylines | `mgtr_ref.inputs.agent_polylines`, `mgtr_ref.model.polyline_encoder` | Sec. III-A.1, Eq. 1 |
+# | 04 multi-granular map | `mgtr_ref.inputs.map_polylines` | Sec. III-A.1, Eq. 2 |
+# | 05, 05b LiDAR voxels and their extractor | `mgtr_ref.inputs.lidar_voxels`, `mgtr_ref.lidar_net` | Sec. III-A.2 |
+# | 06 motion-aware context search | `mgtr_ref.inputs.context_search` | Sec. III-A.3 |
+# | 07 local-attention encoder, future states | `mgtr_ref.model.encoder`, `local_attention`, `future_state` | Sec. III-B, Eqs. 3-4 |
+# | 08 intention goals, decoder | `mgtr_ref.model.intention_goals`, `decoder` | Sec. III-C, Eqs. 5-8 |
+# | 09 GMM heads, losses, NMS | `mgtr_ref.model.losses`, `inference` | Sec. III-C.3, III-D |
+# | 10 the Waymo metrics | `mgtr_ref.metrics` | Sec. IV-A |
+# | 11 Table III, 12 qualitative results | `mgtr_ref.ablation`, `mgtr_ref.demo` | Sec. IV-C, Fig. 3 |
+#
+# The book adds the [deviations](../deviations.md) (every choice the paper leaves open), the
+# [glossary](../glossary.md) (the paper's symbols and the code's names) and the formats.
+
+# %% [markdown]
+# ## Setup check
+# Run this first: it says what you have and stops with a message if the shipped data or
+# weights are missing. (Its output names your versions, so the tests do not compare it.)
+
+# %% tags=["nbval-ignore-output"]
+import inspect
+import platform
+from importlib.metadata import version
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from mgtr_ref.model.pretrained import checkpoint_path
+from mgtr_ref.utils import seed_everything
+
+rng = seed_everything(0)
+TOWN = Path("../data_samples/town/samples.tfrecord-00000-of-00001")
+print("python", platform.python_version(), "| torch", torch.__version__, "| numpy",
+      np.__version__, "| mgtr_ref", version("mgtr_ref"))
+assert TOWN.exists(), f"{TOWN} is missing: run this notebook from notebooks/ of the repository"
+assert checkpoint_path("pretrained").exists(), "the shipped weights are missing: reinstall"
+print("sample town and shipped weights: present")
+
+# %% [markdown]
+# ## The architecture (the paper's Fig. 2), with the sizes the package uses
+# The boxes are the model's stages, top to bottom; each is labelled with its tensor shapes
+# under the paper's configuration (`model.mgtr.paper()`) and, after the slash, under the `small`
+# preset whose shipped weights we run below. $B$ is the batch (one target agent per sample).
+
+# %%
+from mgtr_ref.model.mgtr import paper, small
+
+big, little = paper(), small()
+
+
+def sizes(c):
+    """The numbers the picture prints, read from a configuration."""
+    return {"A": c.inputs.max_agents, "Th": c.inputs.history_steps,
+            "grans": " and ".join(str(n) for n in c.inputs.map_polyline_points),
+            "M": c.inputs.num_map_tokens, "L": c.inputs.num_lidar_tokens,
+            "C": c.encoder.d_model, "k": c.encoder.num_neighbors, "Je": c.encoder.num_layers,
+            "K": c.decoder.num_goals, "Jd": c.decoder.num_layers, "T": c.encoder.future_steps,
+            "modes": c.decoder.num_modes}
+
+
+p, s = sizes(big), sizes(little)
+stages = [
+    ("inputs", f"agents (B, A, {p['Th']}, 30), A = {p['A']}/{s['A']} | map (B, M, P, 31), "
+               f"P = {p['grans']} points | LiDAR voxels (B, L, 57)"),
+    ("polyline encoders + voxel MLPs", f"one C-d token each: C = {p['C']}/{s['C']}"),
+    ("motion-aware context search", f"keeps M = {p['M']}/{s['M']} map and "
+                                    f"L = {p['L']}/{s['L']} LiDAR tokens along the heading"),
+    ("local-attention encoder", f"{p['Je']}/{s['Je']} layers, each token attends to its "
+                                f"k = {p['k']}/{s['k']} nearest: (B, N, C)"),
+    ("future state enhancement", f"every agent's T = {p['T']} future states, fused back"),
+    ("decoder from intention goals", f"K = {p['K']}/{s['K']} queries, {p['Jd']}/{s['Jd']} "
+                                     "layers, trajectory- and motion-aware keys"),
+    ("GMM heads", "per layer: p (B, K) and (B, K, T, 7): mean, log sigma, rho, velocity"),
+    ("NMS", f"{p['modes']} trajectories (B, {p['modes']}, T, 2) and their probabilities"),
+]
+fig, ax = plt.subplots(figsize=(12, 7.5))
+for i, (name, text) in enumerate(stages):
+    y = len(stages) - 1 - i
+    ax.add_patch(plt.Rectangle((0.02, y + 0.12), 0.96, 0.76, facecolor="#e3f2fd",
+                               edgecolor="#1565c0"))
+    ax.text(0.04, y + 0.62, name, fontsize=11, weight="bold", va="center")
+    ax.text(0.04, y + 0.32, text, fontsize=9, va="center", family="monospace")
+    if i:
+        ax.annotate("", (0.5, y + 0.88), (0.5, y + 1.12), arrowprops={"arrowstyle": "->"})
+ax.set_xlim(0, 1)
+ax.set_ylim(0, len(stages))
+ax.axis("off")
+ax.set_title("MGTR, stage by stage (paper / small preset)")
+plt.show()
+
+# %% [markdown]
+# ## One scene, end to end
+# A sample-town scene with its LiDAR, read from the file (notebook 1).
+
+# %%
+from mgtr_ref.io import read_scenarios
+
+scene = read_scenarios(TOWN)[0]
+print("scene", scene.scenario_id, "| tracks (A, L, 9):", scene.tracks.states.shape,
+      "| map features:", len(scene.map_features), "| LiDAR points:", len(scene.lidar.points),
+      "| agents to predict:", [r.track_index for r in scene.tracks_to_predict])
+
+# %% [markdown]
+# **Samples** (notebooks 3 to 6). One sample per agent to predict, everything in *that agent's*
+# frame: its neighbours' polylines, the map polylines and the LiDAR voxels that the context
+# search keeps. `collate` pads the samples of a batch to the same sizes.
+
+# %%
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.training import load_checkpoint
+
+model = load_checkpoint("pretrained")
+config = model.config
+batch = collate(scene_samples(scene, config.inputs), config.inputs)
+for name in ("agent_features", "map_points", "map_granularity", "lidar_features",
+             "lidar_granularity", "agent_future"):
+    print(f"{name:>18}: {tuple(getattr(batch, name).shape)}")
+
+# %% [markdown]
+# **Tokens and the encoder** (notebook 7). Each polyline and voxel becomes one token; the
+# encoder refines them with local attention and predicts every agent's future.
+
+# %%
+with torch.no_grad():
+    tokens, positions, mask = model.encoder.tokens(batch)
+    enc = model.encoder(batch)
+print("tokens before the encoder (B, N, C):", tuple(tokens.shape))
+print("after it:", tuple(enc.tokens.shape), "| future states of every agent (B, A, T, 4):",
+      tuple(enc.future_states.shape))
+
+# %% [markdown]
+# **The decoder** (notebook 8). $K$ queries, one per intention goal of the target's type,
+# each layer reading the encoder's tokens near the query's trajectory and predicting again.
+
+# %%
+from mgtr_ref.inputs.agent_polylines import VELOCITY
+
+with torch.no_grad():
+    velocity = batch.agent_features[:, 0, -1, VELOCITY]                 # as MGTR.forward does
+    dec = model.decoder(enc, batch.agent_types[:, 0], velocity)
+print("decoder layers:", len(dec.logits), "| last layer's logits (B, K):",
+      tuple(dec.logits[-1].shape), "| trajectories (B, K, T, 7):",
+      tuple(dec.trajectories[-1].shape))
+
+# %% [markdown]
+# **NMS and the predictions** (notebook 9): the most probable, mutually distant 6 of the $K$
+# trajectories, moved back to the world frame.
+
+# %%
+predictions = model.predict(batch)
+print("trajectories (B, 6, T, 2):", predictions.trajectory.shape, "| scores (B, 6):",
+      predictions.score.shape)
+print("scores of the first agent:", np.round(predictions.score[0], 3), "| sum:",
+      round(float(predictions.score[0].sum()), 3))
+
+# %% [markdown]
+# **Metrics** (notebook 10): the official Waymo metrics of these predictions against the
+# scene's true futures, beside constant velocity (one scene: a demonstration, not an
+# evaluation; notebook 11 evaluates on 500 held-out scenes).
+
+# %%
+from mgtr_ref.baselines import constant_velocity
+from mgtr_ref.metrics.evaluate import evaluate_predictions
+
+for name, guess in (("MGTR (shipped)", predictions),
+                    ("constant velocity", constant_velocity([scene]))):
+    metrics = evaluate_predictions([scene], guess)
+    print(f"{name:>18}: " + "  ".join(f"{m} {metrics.average(m):.2f}"
+                                      for m in ("minADE", "minFDE", "MissRate", "mAP")))
+
+# %% [markdown]
+# ## `MGTR.forward`, line by line
+# The whole model is two calls:
+
+# %%
+from mgtr_ref.model.mgtr import MGTR
+
+print(inspect.getsource(MGTR.forward))
+
+# %% [markdown]
+# * `self.encoder(batch)`: tokens from the polylines and voxels (notebooks 3 to 5), the local
+#   attention layers (Eq. 3) and the future state enhancement (Eq. 4); it returns the refined
+#   tokens, their positions, and every agent's predicted future.
+# * `velocity`: the target's current velocity in its own frame, the last history step's
+#   velocity features; the decoder's motion-aware search (notebook 6) reaches further ahead
+#   for a faster agent.
+# * `self.decoder(enc, types, velocity)`: the queries of the target type's intention goals
+#   go through the decoder layers (Eqs. 5 to 8); each layer returns logits and trajectories.
+#
+# ## `mgtr_loss`, line by line
+
+# %%
+from mgtr_ref.model.losses import mgtr_loss
+
+print(inspect.getsource(mgtr_loss))
+with torch.no_grad():
+    parts = model.loss(batch)
+print({name: round(float(value), 2) for name, value in parts.items()})
+
+# %% [markdown]
+# * `future`, `mask`: the target's true future (x, y, vx, vy) and which of its 80 steps exist.
+# * For **every decoder layer** (deep supervision): `assign_modes` picks the one mode that
+#   learns this future (hard assignment: the intention goal nearest the true endpoint);
+#   `gmm_nll` is that mode's Gaussian negative log-likelihood over the valid steps, `vel` the
+#   L1 of its velocities, `cls` the cross-entropy that teaches the logits which mode it was.
+#   Each is averaged over the samples with a future and over the layers.
+# * `aux`: the L1 of the encoder's future states of all agents (future state enhancement).
+# * `total`: the weighted sum; notebook 9 writes every term out.
+#
+# ## Summary
+# * A scene becomes one sample per agent to predict, in that agent's frame; its polylines and
+#   voxels become tokens; local attention refines them; the decoder turns intention goals into
+#   Gaussian-mixture trajectories; NMS keeps 6.
+# * The shapes above are the contract between the notebooks: each notebook opens one stage.
+#
+# ## Exercises
+# 1. Run the scene through `load_checkpoint("pretrained-baseline")` (the map-only row of
+#    Table III): which shapes change, and why? (Hint: `config.inputs.num_lidar_tokens`.)
+# 2. Pick another scene of the file. Which stage's shapes depend on the scene, and which do
+#    not?
