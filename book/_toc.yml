@@ -12,6 +12,7 @@ chapters:
   - file: notebooks/07_local_attention_encoder
   - file: notebooks/08_intention_goals_decoder
   - file: notebooks/09_gmm_losses_nms
+  - file: notebooks/09b_held_out
   - file: notebooks/10_metrics
   - file: notebooks/11_ablation
   - file: notebooks/12_qualitative

@@ -8,7 +8,8 @@ invalid (it cannot be, for a track to predict in WOMD, but a file may say so) ke
 valid position and velocity. Turning agents are what it misses; a learned model that does not
 beat it on mAP and minFDE has not learned the map.
 
-Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
+Taught in notebook 09b (``notebooks/09b_held_out.ipynb``), held-out scenes against constant
+velocity, and in notebook 11 (``notebooks/11_ablation.ipynb``).
 
 Deviations from the paper: none (not part of the paper; the Table III runner reports it).
 """
