@@ -239,3 +239,23 @@ def test_predict_runs_on_unlabelled_womd_lidar(tmp_path, town_scene):
     assert main(["predict", "--checkpoint", "pretrained", "--data",
                  str(tmp_path / "real.tfrecord"), "--out", str(tmp_path / "p.npz")]) == 0
     assert np.load(tmp_path / "p.npz")["trajectory"].shape[1:] == (6, 80, 2)
+
+
+def test_eleven_frame_scenes_hold_a_sweep_per_step(tmp_path, town_scene):
+    """``lidar_frames=11``: a sweep at every step of the first 1.1 s, as WOMD-LiDAR has; the
+    current one is the same sweep as with one frame, and the scene round-trips exactly."""
+    from mgtr_ref.io.womd_lidar import frame_pose, lasers_per_frame
+    from mgtr_ref.town.simulate import SimulationConfig, town_scenes
+    (scene,) = town_scenes(0, 11, SimulationConfig(scenes_per_town=1, lidar_frames=11))[1]
+    np.testing.assert_array_equal(scene.lidar.points, town_scene.lidar.points)
+    write_scenarios(tmp_path / "s.tfrecord", [scene])
+    (back,) = read_scenarios(tmp_path / "s.tfrecord")
+    assert scenarios_equal(back, scene)
+    assert lasers_per_frame(back) == [["TOP"]] * 11
+    sdc = scene.tracks.states[scene.sdc_track_index]
+    for t, blob in enumerate(back.compressed_frame_laser_data):
+        pose = frame_pose(parse_frame(blob, "f"), "f")
+        np.testing.assert_allclose(pose[:2, 3], sdc[t, :2], atol=2.0 ** -13)   # the car at t
+        assert len(frame_points(blob).xyz) > 20_000
+    with pytest.raises(ValueError, match="lidar_frames must be 1 or 11"):
+        town_scenes(0, 11, SimulationConfig(scenes_per_town=1, lidar_frames=5))

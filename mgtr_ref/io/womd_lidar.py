@@ -338,20 +338,21 @@ def _step_pose(scenario: Scenario, t: int, at_sweep: np.ndarray) -> np.ndarray:
     return pose
 
 
-def encode_frames(scenario: Scenario) -> list[bytes]:
+def encode_frames(scenario: Scenario, past: dict[int, LidarSweep] | None = None) -> list[bytes]:
     """Field 12 of a scene whose sweep has a ``geometry``: one frame per step up to the
-    sweep's, each with its vehicle pose and the top laser's calibration, the sweep's step
-    holding the top laser's two returns (the second empty) and the pixel-pose image."""
+    sweep's, each with its vehicle pose and the top laser's calibration; the sweep's step holds
+    the top laser's two returns (the second empty) and the pixel-pose image, and so does every
+    step with a sweep in ``past`` (step -> sweep with a geometry: the simulator's sweeps of
+    the earlier steps, when it makes them)."""
     sweep = scenario.lidar
-    geometry = sweep.geometry
-    image = sweep_range_image(sweep)
-    pixel_pose = np.broadcast_to(pose_values(geometry.frame_pose),
-                                 (geometry.height, geometry.width, 6))
+    sweeps = {**(past or {}), sweep.time_index: sweep}
     blobs = []
     for t in range(sweep.time_index + 1):
         frame = FrameLaserDataProto()
-        pose = geometry.frame_pose if t == sweep.time_index else _step_pose(
-            scenario, t, geometry.frame_pose)
+        at = sweeps.get(t)
+        geometry = (at or sweep).geometry
+        pose = at.geometry.frame_pose if at is not None else _step_pose(
+            scenario, t, sweep.geometry.frame_pose)
         frame.pose.transform.extend(pose.reshape(-1).tolist())
         calibration = frame.laser_calibrations.add(name=LaserName.TOP)
         calibration.beam_inclinations.extend(geometry.beam_inclinations.tolist())
@@ -359,16 +360,31 @@ def encode_frames(scenario: Scenario) -> list[bytes]:
         calibration.beam_inclination_min = float(geometry.beam_inclinations[0] - spacing / 2)
         calibration.beam_inclination_max = float(geometry.beam_inclinations[-1] + spacing / 2)
         calibration.extrinsic.transform.extend(geometry.extrinsic.reshape(-1).tolist())
-        if t == sweep.time_index:
-            laser = frame.lasers.add(name=LaserName.TOP)
-            laser.ri_return1.range_image_delta_compressed = compress(image,
-                                                                     RANGE_IMAGE_PRECISION)
-            laser.ri_return1.range_image_pose_delta_compressed = compress(pixel_pose,
-                                                                          POSE_PRECISION)
-            laser.ri_return2.range_image_delta_compressed = compress(np.zeros_like(image),
-                                                                     RANGE_IMAGE_PRECISION)
+        if at is not None:
+            _add_top_laser(frame, at)
         blobs.append(frame.SerializeToString())
     return blobs
+
+
+def _add_top_laser(frame, sweep: LidarSweep) -> None:
+    """The TOP laser of one of our sweeps: its range image, an empty second return, and the
+    pixel poses (the sweep is instantaneous: every pixel has the frame's pose)."""
+    geometry = sweep.geometry
+    image = sweep_range_image(sweep)
+    pixel_pose = np.broadcast_to(pose_values(geometry.frame_pose),
+                                 (geometry.height, geometry.width, 6))
+    laser = frame.lasers.add(name=LaserName.TOP)
+    laser.ri_return1.range_image_delta_compressed = compress(image, RANGE_IMAGE_PRECISION)
+    laser.ri_return1.range_image_pose_delta_compressed = compress(pixel_pose, POSE_PRECISION)
+    laser.ri_return2.range_image_delta_compressed = compress(np.zeros_like(image),
+                                                             RANGE_IMAGE_PRECISION)
+
+
+def frames_hold_only(blobs: list[bytes], time_index: int) -> bool:
+    """True when no frame but ``time_index``'s holds a laser (``encode_frames`` without
+    ``past`` then rebuilds them from the sweep alone)."""
+    return all(t == time_index or not len(parse_frame(blob, f"frame {t}").lasers)
+               for t, blob in enumerate(blobs))
 
 
 def sweep_from_frames(blobs: list[bytes], labels: np.ndarray | None, time_index: int,

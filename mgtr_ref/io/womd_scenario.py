@@ -179,7 +179,8 @@ def _decode_lidar(msg) -> dict:
     """``lidar`` and ``compressed_frame_laser_data`` of the ``Scenario``.
 
     Three layouts: our sweep in field 12 with its labels in ``mgtr_lidar_sweep`` (written since
-    WOMD-LiDAR support; field 12 is rebuilt from the sweep on writing, so it is not kept);
+    WOMD-LiDAR support; field 12 is rebuilt from the sweep on writing, so it is not kept,
+    unless earlier frames hold sweeps too);
     our older layout, the points themselves in ``mgtr_lidar_sweep``; and real WOMD-LiDAR,
     field 12 alone, kept byte for byte, whose sweep is read from the current step's frame."""
     frames = list(msg.compressed_frame_laser_data)
@@ -194,8 +195,11 @@ def _decode_lidar(msg) -> dict:
         raise FieldError("mgtr_lidar_sweep.labels", f"{labels.size} labels stored, "
                                                     f"{sweep.num_points} announced")
     if sweep.HasField("range_image_laser"):
-        return {"lidar": womd_lidar.sweep_from_frames(frames, labels.copy(), sweep.time_index,
-                                                      sweep.range_image_laser)}
+        lidar = womd_lidar.sweep_from_frames(frames, labels.copy(), sweep.time_index,
+                                             sweep.range_image_laser)
+        if womd_lidar.frames_hold_only(frames, sweep.time_index):
+            return {"lidar": lidar}          # field 12 is rebuilt from the sweep on writing
+        return {"lidar": lidar, "compressed_frame_laser_data": frames}   # earlier sweeps too
     points = np.frombuffer(sweep.points_xyzi, "<f4")
     if points.size != 4 * sweep.num_points:
         raise FieldError("mgtr_lidar_sweep", f"{points.size // 4} points stored, "
@@ -289,11 +293,13 @@ def _encode_signals(signals: SignalStates, msg) -> None:
 
 def _encode_lidar(scenario: Scenario, msg) -> None:
     """Field 12 and ``mgtr_lidar_sweep`` (the inverse of ``_decode_lidar``): frames read from a
-    file go back unchanged; a sweep with a range-image geometry becomes field 12 plus its
-    labels; any other labelled sweep is stored as points (our older layout)."""
+    file (or made with earlier sweeps by the simulator) go back unchanged, else a sweep with a
+    range-image geometry becomes field 12; such a sweep's labels are stored alone (its points
+    are in field 12), any other labelled sweep as points (our older layout)."""
     sweep, frames = scenario.lidar, scenario.compressed_frame_laser_data
-    ours = not frames and sweep is not None and sweep.geometry is not None
-    msg.compressed_frame_laser_data.extend(womd_lidar.encode_frames(scenario) if ours else frames)
+    ours = sweep is not None and sweep.geometry is not None   # its points are in field 12
+    msg.compressed_frame_laser_data.extend(
+        frames if frames or not ours else womd_lidar.encode_frames(scenario))
     if sweep is None or not sweep.labelled:
         return
     out = msg.mgtr_lidar_sweep

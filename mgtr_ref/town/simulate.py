@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from mgtr_ref.cli_checks import positive_int
+from mgtr_ref.io.womd_lidar import encode_frames
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
 from mgtr_ref.town.network import build_network, load_network, random_town
@@ -49,12 +50,15 @@ class SimulationConfig:
     scenes_per_town: int = 16
     demand: DemandSpec = field(default_factory=DemandSpec)
     lidar: LidarSpec = field(default_factory=LidarSpec)
+    lidar_frames: int = 1           # sweeps per scene: 1 (the current step) or 11 (steps 0-10)
     map_radius: float = 100.0       # m around the self-driving car kept in the map
     scenes_per_shard: int = 64
 
 
 def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, list[Scenario]]:
     """Everything for one town (module docstring); returns its spec and its scenarios."""
+    if config.lidar_frames not in (1, CURRENT + 1):
+        raise ValueError(f"lidar_frames must be 1 or {CURRENT + 1}, got {config.lidar_frames}")
     rng = np.random.default_rng(seed)
     spec = random_town(rng, f"town{index:04d}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,15 +73,26 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
                              for lane, a, b in log.works]).reshape(-1, 2)
     scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
                              map_radius=config.map_radius, works_xy=works_xy)
-    for scene in scenes:  # the current step's sweep
-        t = scene.tracks
-        now = t.valid[:, CURRENT]
-        sdc = int(np.flatnonzero(np.flatnonzero(now) == scene.sdc_track_index)[0])
-        boxes = agent_boxes(t.states[now, CURRENT], t.object_types[now], skip=sdc)
-        pose = t.states[scene.sdc_track_index, CURRENT]
-        scene.lidar = sense(world, boxes, pose[:2], float(pose[6]), float(pose[5]),
-                            config.lidar, rng, CURRENT)
+    for scene in scenes:  # the current step's sweep, then (if asked) the earlier steps'
+        scene.lidar = _sweep(world, scene, CURRENT, config, rng)
+        if config.lidar_frames > 1:
+            past = {t: _sweep(world, scene, t, config, rng) for t in range(CURRENT)}
+            scene.compressed_frame_laser_data = encode_frames(scene, past)
     return asdict(spec), scenes
+
+
+def _sweep(world, scene: Scenario, step: int, config: SimulationConfig, rng):
+    """The roof LiDAR's sweep at ``step``: every other agent valid then, as a box."""
+    t = scene.tracks
+    now = t.valid[:, step]
+    if not now[scene.sdc_track_index]:
+        raise ValueError(f"scene {scene.scenario_id}: the self-driving car is not valid at "
+                         f"step {step}, so there is no LiDAR pose")
+    sdc = int(np.flatnonzero(np.flatnonzero(now) == scene.sdc_track_index)[0])
+    boxes = agent_boxes(t.states[now, step], t.object_types[now], skip=sdc)
+    pose = t.states[scene.sdc_track_index, step]
+    return sense(world, boxes, pose[:2], float(pose[6]), float(pose[5]), config.lidar, rng,
+                 step)
 
 
 def _lane_point(lane, position: float) -> np.ndarray:
@@ -267,6 +282,9 @@ def add_command(sub) -> None:
     p.add_argument("--split", default="train", help="split name: train, val, test, samples")
     p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
     p.add_argument("--workers", type=positive_int, default=2, help="parallel worker processes")
+    p.add_argument("--lidar-frames", type=int, choices=(1, 11), default=1,
+                   help="LiDAR sweeps per scene: the current step's (1) or one per step of "
+                        "the first 1.1 s, as WOMD-LiDAR has (11; about 6x the LiDAR bytes)")
     p.add_argument("--scenes-per-town", type=positive_int,
                    default=SimulationConfig().scenes_per_town,
                    help="scenes cut from each town (fewer: more towns)")
@@ -277,7 +295,8 @@ def add_command(sub) -> None:
 def _run(args) -> None:
     splits = LAPTOP_SPLITS if args.preset == "laptop" else {args.split: args.scenes}
     for split, count in splits.items():
-        config = SimulationConfig(scenes_per_town=args.scenes_per_town)
+        config = SimulationConfig(scenes_per_town=args.scenes_per_town,
+                                  lidar_frames=args.lidar_frames)
         manifest = simulate(args.out, count, args.seed, split, args.workers, config)
         print(f"{split}: {manifest['scenes']} scenes from {len(manifest['towns'])} towns in "
               f"{manifest['seconds']} s -> {args.out}")
