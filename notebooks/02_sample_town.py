@@ -26,6 +26,10 @@
 # → SUMO traffic at 10 Hz (`traffic`) → the 3-D world (`world`) → 9.1 s scenarios around a
 # self-driving car (`scenes`) with the sweep of a ray-cast roof LiDAR (`lidar`).
 # `mgtr-ref simulate --scenes N --seed S --out DIR` runs it all in parallel.
+#
+# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
+# the code; rows 1, 2, 30, 31, 32, 33 and 34 of the [deviations table](../deviations.md) are
+# the choices its code makes where the paper is silent or differs.
 
 # %%
 import tempfile

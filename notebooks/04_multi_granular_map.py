@@ -27,6 +27,10 @@
 #    \text{ points (5 m)},\; N_s^{(2)} = 20 \text{ points (10 m)} $$
 #
 # "With a high sample rate, the same road centerline will be sampled into more polylines."
+#
+# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
+# the code; rows 13 and 14 of the [deviations table](../deviations.md) are the choices its code
+# makes where the paper is silent or differs.
 
 # %%
 import inspect

@@ -24,6 +24,9 @@
 # evaluated on the validation and test splits, scenes from other drives. Our 12 training
 # scenes are a toy version of that protocol; `mgtr-ref ablation` (notebook 11) runs the real
 # one at laptop scale, 1,200 training and 500 test scenes.
+#
+# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
+# the code; the [deviations table](../deviations.md) lists every choice the paper leaves open.
 
 # %%
 import tempfile

@@ -28,6 +28,10 @@
 # large the seed noise and the sampling noise of the test scenes are (Sec. 4), the two subsets
 # where LiDAR should matter (Sec. 5), and the same code path run on the sample town in seconds
 # (Sec. 6). Nothing here retrains the committed models.
+#
+# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
+# the code; row 44 of the [deviations table](../deviations.md) is the choice its code makes
+# where the paper is silent or differs.
 
 # %%
 import json

@@ -28,6 +28,10 @@
 # found without looking at any model (Sec. 2), the two cases drawn side by side over the LiDAR
 # points coloured by class (Sec. 3), and the same comparison averaged over every such agent of
 # the 16 scenes (Sec. 4), which is the honest version of Sec. 3.
+#
+# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
+# the code; row 44 of the [deviations table](../deviations.md) is the choice its code makes
+# where the paper is silent or differs.
 
 # %%
 import matplotlib.pyplot as plt
