@@ -72,7 +72,7 @@ def _fine_tokens_of_the_pedestrian() -> int:
     from mgtr_ref.io import read_scenarios
     from mgtr_ref.scenario import ObjectType
 
-    scene = read_scenarios(_data(HANDMADE))[0]
+    scene = read_scenarios(_data(TOWN))[4]                  # notebook 06's scene
     types = scene.tracks.object_types
     walker = next(r.track_index for r in scene.tracks_to_predict
                   if types[r.track_index] == ObjectType.PEDESTRIAN)

@@ -35,7 +35,6 @@
 # where the paper is silent or differs.
 
 # %%
-import copy
 import inspect
 from dataclasses import replace
 
@@ -68,28 +67,25 @@ print("fixed offset    :", search_centre(here, 0.0, np.array([15.0, 0.0]), fixed
 
 # %% [markdown]
 # ## Which tokens do a slow pedestrian and a fast vehicle get?
-# The sample scene's vehicles are slow (it is a crossroads), so we also ask *what if* the
-# first vehicle to predict drove at 20 m/s: we copy the scene and set its current velocity.
+# A sample-town scene with both: a pedestrian walking at about 1 m/s, and a vehicle at almost
+# 15 m/s (54 km/h) on a through road. Its LiDAR sees what the map leaves out (sidewalks,
+# walkable ground, vegetation, buildings).
 
 # %%
-from mgtr_ref.inputs.agent_polylines import target_frame
 from mgtr_ref.inputs.lidar_voxels import lidar_voxels
 from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.scenario import ObjectType
 
-scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
-types = scene.tracks.object_types
-walker = next(r.track_index for r in scene.tracks_to_predict
-              if types[r.track_index] == ObjectType.PEDESTRIAN)
-driver = next(r.track_index for r in scene.tracks_to_predict
-              if types[r.track_index] == ObjectType.VEHICLE)
-fast_scene = copy.deepcopy(scene)
-heading = fast_scene.tracks.states[driver, 10, 6]
-fast_scene.tracks.states[driver, 10, 7:9] = 20.0 * np.array([np.cos(heading), np.sin(heading)])
+scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[4]
+types, states = scene.tracks.object_types, scene.tracks.states
+targets = [r.track_index for r in scene.tracks_to_predict]
+walker = next(t for t in targets if types[t] == ObjectType.PEDESTRIAN)
+driver = max((t for t in targets if types[t] == ObjectType.VEHICLE),
+             key=lambda t: np.hypot(*states[t, 10, 7:9]))          # the fastest vehicle
 maps, voxels = map_polylines(scene, cfg), lidar_voxels(scene.lidar, cfg)
 small = InputConfig(num_map_tokens=120, num_lidar_tokens=60)    # fewer, to see them
-cases = {"pedestrian": (scene, walker), "vehicle at 20 m/s": (fast_scene, driver)}
+cases = {"pedestrian": (scene, walker), "vehicle": (scene, driver)}
 for name, (s, t) in cases.items():
     state = s.tracks.states[t, 10]
     print(f"{name}: speed {np.hypot(*state[7:9]):.1f} m/s")
@@ -111,6 +107,8 @@ for row, (name, (s, t)) in enumerate(cases.items()):
         ax.arrow(*state[:2], *(state[7:9] * 1.0), width=0.4, color="#d81b60")
         ax.plot(*centre, "x", color="k", ms=10, mew=2, label="search centre")
         ax.set_title(f"{name}: {c.context_search.replace('_', ' ')}")
+        ax.set_xlabel("x (m, world)")
+        ax.set_ylabel("y (m, world)")
         ax.set_aspect("equal")
         ax.set_xlim(state[0] - 90, state[0] + 90)
         ax.set_ylim(state[1] - 90, state[1] + 90)
@@ -120,10 +118,14 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# The pedestrian's motion-aware tokens surround it (its crosswalk, the kerb, the near lanes);
-# the fixed offset spends them 30 m ahead, where it will not be for many seconds. For the fast
-# vehicle the motion-aware search reaches 80 m ahead, beyond the fixed 30 m: here it finds
-# the end of this small map's road, and LiDAR returns from the cars near the junction.
+# The pedestrian's motion-aware tokens surround it: the lanes of the road it walks beside and
+# the LiDAR tokens next to it; the fixed offset spends them 30 m ahead along its heading, where
+# it will not be for half a minute. For the vehicle, the motion-aware centre is 59 m ahead
+# (4 s at 14.8 m/s), past the junction it is about to cross: it keeps the lanes leaving the
+# junction, in each direction the car may take, and LiDAR returns beyond it, while the fixed
+# offset keeps the junction itself. The straight projection also shows its weakness: the
+# centre lands off the road, between the streets, and part of the LiDAR budget goes to what
+# stands there (exercise 2 asks for another weakness).
 #
 # **Check.** The kept tokens are exactly the nearest to the centre: the farthest kept one is
 # closer than the nearest dropped one.

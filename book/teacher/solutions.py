@@ -47,7 +47,7 @@ def solve_06_3() -> int:
     from mgtr_ref.io import read_scenarios
     from mgtr_ref.scenario import ObjectType
 
-    scene = read_scenarios(HANDMADE)[0]
+    scene = read_scenarios(TOWN)[4]
     walker = next(r.track_index for r in scene.tracks_to_predict
                   if scene.tracks.object_types[r.track_index] == ObjectType.PEDESTRIAN)
     cfg = InputConfig(num_map_tokens=120, num_lidar_tokens=60)
