@@ -80,9 +80,18 @@ print("voxel", voxels.keys[busiest].tolist(), "holds", count, "points; log(1 + n
 
 # %% [markdown]
 # ## The network
-# A pillar + height design that runs on a laptop CPU: a voxel MLP, max-pooling into a 0.8 m
-# bird's-eye view, a small U-Net over 0.8, 1.6 and 3.2 m, and a voxel head whose last hidden
-# layer has the paper's 32 channels.
+# Three ideas from LiDAR detection, in brief. A **pillar** is the column of voxels standing on
+# one (x, y) cell of the ground grid: looking at a pillar's height profile tells a kerb from a
+# wall from a tree. A **bird's-eye view** (BEV) is the sweep seen from above as an image, one
+# pixel per ground cell, its channels pooled from the voxels above that cell: ordinary 2-D
+# convolutions then see the layout of a street. A **U-Net** is such a convolutional network
+# that shrinks the image step by step (wider context, fewer pixels) and grows it back, each
+# step joined to the same-sized one on the way down, so every pixel gets both its fine detail
+# and the context of tens of metres around it.
+#
+# Our network puts them together in a pillar + height design that runs on a laptop CPU: a
+# voxel MLP, max-pooling into a 0.8 m bird's-eye view, a small U-Net over 0.8, 1.6 and 3.2 m,
+# and a voxel head whose last hidden layer has the paper's 32 channels.
 
 # %%
 from mgtr_ref.lidar_net import network
@@ -208,8 +217,9 @@ else:
     print("Argoverse 2 sample absent: skipped")
 
 # %% [markdown]
-# **What the domain gap looks like** (read off the picture above, when the sample is present).
-# What transfers: the road around the car, and the walls along the streets (building). What
+# **What the domain gap looks like.** The committed notebook has no picture here (the
+# Argoverse sample is not ours to ship); this is what we read off it when we ran the cell with
+# the sample present, and what you will see if you have it. What transfers: the road around the car, and the walls along the streets (building). What
 # does not: real parked and moving cars, with curved bodies, glass that returns nothing and
 # two stacked sensors, come out as pedestrians, bicycles or vegetation, and hardly ever as
 # car; about 60 % of all points are called building, because in the town every tall, flat
