@@ -1,6 +1,9 @@
 format: jb-book
 root: intro
 chapters:
+  - file: course/syllabus
+    sections:
+      - file: course/teacher_notes
   - file: notebooks/00_overview
   - file: notebooks/01_scenes
   - file: notebooks/02_sample_town
@@ -18,6 +21,7 @@ chapters:
   - file: notebooks/12_qualitative
   - file: results/index
     sections:
+      - file: results/laptop/results
       - file: results/quick/results
       - file: results/laptop-seed0/results
   - file: deviations

@@ -207,11 +207,9 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
     print(f"{name:>44}: {k}, p = {float(probs[k]):.2f}, ends {error:5.2f} m from the truth")
 
 # %% [markdown]
-# The mode that learns this future ends on it, within centimetres, and here the classifier
-# ranks it first too, with p = 0.42 (a uniform guess would give 1/6). The ranking is the less
-# settled half after 80 epochs on 3 scenes: the regression is learned first, and small changes
-# to the inputs move the first rank (with the same scenes' LiDAR simulated on a grid half a
-# column away, it went to a mode ending 8.9 m from the truth). (When the goals of a tiny
+# The mode that learns this future ends on it, within a few decimetres. The classifier is
+# less settled after 80 epochs on 3 scenes: here it ranks another mode first, one that ends
+# metres away, so the regression is learned before the ranking. (When the goals of a tiny
 # split still held repeated endpoints, three identical queries shared one probability and
 # could not be ranked at all: goals are now distinct, `compute_goals`.) Notebook 9 trains
 # longer and scores the whole fit with the metrics; telling modes apart in *new* scenes

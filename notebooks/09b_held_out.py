@@ -96,10 +96,9 @@ for (part, name), values in rows.items():
 
 # %% [markdown]
 # **What to read in the table.** The model trained here is scored twice: on its 24 training
-# agents its endpoint error and miss rate are lower than on the 11 held-out agents, and the
-# gap between those two rows is what 12 scenes cannot teach. (Its mAP, which rewards ranking
-# the modes, can even come out higher on a handful of test agents: with this few agents, one
-# agent more or less moves every number here.) The shipped model was trained on 400 scenes of
+# agents its errors and miss rate are lower and its mAP higher than on the 11 held-out agents,
+# and the gap between those two rows is what 12 scenes cannot teach (with this few agents, one
+# agent more or less moves every number here). The shipped model was trained on 400 scenes of
 # other towns (the quick protocol of notebook 11), so *both* parts are new to it: its rows are
 # a fair comparison with constant velocity, and where it beats it there, it has learned
 # something that carries over to new roads. Notebook 11 does this on 500 test scenes, with

@@ -173,6 +173,7 @@ def test_ablation_runs_scores_and_writes_results(ablation_run):
     assert results["scenes"] == 3 and results["row_order"] == list(rows)
     on_disk = json.loads((out / "results.json").read_text())
     assert on_disk["protocol"]["name"] == "test" and on_disk["meta"]["git_commit"]
+    assert on_disk["meta"]["command"] == "mgtr-ref ablation (test)"   # not a training's
     assert on_disk["meta"]["step_commits"] == [on_disk["meta"]["git_commit"]]
     first = on_disk["rows"]["baseline"]["mAP/average"]
     assert first["std"] == 0.0 and len(first["values"]) == 1

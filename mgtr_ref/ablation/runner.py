@@ -242,20 +242,20 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
             shutil.rmtree(run_dir)
             mode = ""
         tic = time.perf_counter()
-        command = _train_command(protocol, row, seed, train_files, run_dir, cache, device,
-                                 nproc, mode)
+        train = _train_command(protocol, row, seed, train_files, run_dir, cache, device,
+                               nproc, mode)          # not ``command``: the summary's
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         if progress:
-            done = subprocess.run(command, env=env)
+            done = subprocess.run(train, env=env)
         else:
             log = out / "logs" / f"{run_name(row, seed)}.log"
             log.parent.mkdir(exist_ok=True)
             with open(log, "ab") as fh:
-                done = subprocess.run(command, env=env, stdout=fh, stderr=subprocess.STDOUT)
+                done = subprocess.run(train, env=env, stdout=fh, stderr=subprocess.STDOUT)
         if done.returncode:
             where = "" if progress else f" (its output: {out / 'logs'})"
             raise RuntimeError(f"training {run_name(row, seed)} failed (exit "
-                               f"{done.returncode}){where}: {' '.join(command)}")
+                               f"{done.returncode}){where}: {' '.join(train)}")
         durations.append(time.perf_counter() - tic)
         record_timing(out, f"train {run_name(row, seed)}", durations[-1])
     scenarios = None                                     # the test scenes, read once
