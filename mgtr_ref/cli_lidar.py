@@ -24,10 +24,9 @@ from mgtr_ref.io.womd_lidar import LaserName
 
 
 def _refuse_input_folder(out: Path, inputs: list[Path], flag: str) -> None:
-    for path in inputs:
-        if (out / path.name).resolve() == path.resolve():
-            raise ValueError(f"--out {out}: writing {path.name} there would overwrite the "
-                             f"{flag} input {path}")
+    """No file written into ``out`` (one per input, by name) may be one of the inputs."""
+    refuse_overwriting_inputs({f"--out ({path.name})": out / path.name for path in inputs},
+                              {flag: inputs})
 
 
 def _merge(args) -> None:

@@ -177,6 +177,21 @@ def target_extent(scenario: Scenario, predictions: dict | None = None,
     return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
 
 
+def draw_prediction_panels(scenario: Scenario, predictions: dict, axes, title: str) -> int:
+    """Two panels of one scene's predictions (``draw_predictions``' dict): every target's modes
+    zoomed to the targets (``axes[0]``, titled ``title``), and the first target alone with its
+    true future (``axes[1]``). Returns that target's track index."""
+    one = next(iter(predictions))
+    draw_scenario(scenario, axes[0], predictions=predictions, legend=False,
+                  extent=target_extent(scenario, predictions))
+    axes[0].set_title(title)
+    alone = {one: predictions[one]}
+    draw_scenario(scenario, axes[1], predictions=alone, legend=False,
+                  extent=target_extent(scenario, alone, margin=4, tracks=[one]))
+    axes[1].set_title(f"agent {one} alone: its 6 modes and its true future (dashed)")
+    return one
+
+
 def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
                   lidar: bool = True, predictions: dict | None = None,
                   extent: tuple[float, ...] | None = None, legend: bool = True):

@@ -217,20 +217,14 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # shaped only by the weights they share.
 
 # %%
-from mgtr_ref.viz import draw_scenario, target_extent
+from mgtr_ref.demo import predictions_by_track
+from mgtr_ref.viz import draw_prediction_panels
 
 scene = scenes[0]
-index_of = {int(t): i for i, t in enumerate(scene.tracks.ids)}
-rows = [r for r in range(len(pred)) if str(pred.scenario_id[r]) == scene.scenario_id]
-shown = {index_of[int(pred.track_id[r])]: (pred.trajectory[r], pred.score[r]) for r in rows}
-one = next(iter(shown))                                                   # one target agent
+shown = predictions_by_track(scene, pred)                 # track index -> (modes, scores)
 fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
-draw_scenario(scene, axes[0], predictions=shown, legend=False,
-              extent=target_extent(scene, shown))
-axes[0].set_title("6 predicted trajectories per agent (orange) after the short training")
-draw_scenario(scene, axes[1], predictions={one: shown[one]}, legend=False,
-              extent=target_extent(scene, {one: shown[one]}, margin=4, tracks=[one]))
-axes[1].set_title(f"agent {one} alone: its 6 modes and its true future (dashed)")
+draw_prediction_panels(scene, shown, axes,
+                       "6 predicted trajectories per agent (orange) after the short training")
 fig.tight_layout()
 plt.show()
 

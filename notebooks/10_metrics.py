@@ -80,21 +80,14 @@ print(result.table())
 # op's output and is left out of the averages, never counted as -1.
 
 # %%
-from mgtr_ref.viz import draw_scenario, target_extent
+from mgtr_ref.demo import predictions_by_track
+from mgtr_ref.viz import draw_prediction_panels
 
 scene = scenes[0]
-rows = np.flatnonzero(predictions.scenario_id == scene.scenario_id)
-index_of = {int(i): k for k, i in enumerate(scene.tracks.ids)}
-shown = {index_of[int(predictions.track_id[r])]:
-         (predictions.trajectory[r], predictions.score[r]) for r in rows}
-one = next(iter(shown))                                                   # one target agent
+shown = predictions_by_track(scene, predictions)                 # track index -> (modes, scores)
 fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
-draw_scenario(scene, axes[0], predictions=shown, legend=False,
-              extent=target_extent(scene, shown))
-axes[0].set_title("noisy predictions of every target (orange, width = score)")
-draw_scenario(scene, axes[1], predictions={one: shown[one]}, legend=False,
-              extent=target_extent(scene, {one: shown[one]}, margin=4, tracks=[one]))
-axes[1].set_title(f"agent {one} alone: its 6 modes and its true future (dashed)")
+draw_prediction_panels(scene, shown, axes,
+                       "noisy predictions of every target (orange, width = score)")
 fig.tight_layout()
 plt.show()
 
