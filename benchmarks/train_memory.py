@@ -5,9 +5,9 @@
 
 Batches of the preset's batch size are drawn from the sample town's scenes, a new draw each
 step as in training (so every step has other agent and token counts), and ``--steps`` AdamW
-steps are run with ``torch.use_deterministic_algorithms(True)`` as ``train`` runs. Every
-``--every`` steps it prints the resident set (``VmRSS``), the peak so far (``ru_maxrss``) and
-the mean seconds per step. ``--baseline REV`` runs the same afterwards on the package at git
+steps are run with the determinism ``train`` runs with. Every ``--every`` steps it prints the
+resident set (``VmRSS``), the peak so far (``ru_maxrss``) and the mean seconds per step.
+``--baseline REV`` runs the same afterwards on the package at git
 revision ``REV`` (a temporary worktree), so the two are compared on one machine in one run.
 
 What it showed (issue 14): before the sizes that vary were padded to buckets
@@ -24,7 +24,8 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-from worktree import add_revision_arguments, enter_package_root, run_at_revision
+from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
+                      train_determinism)
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -51,7 +52,6 @@ def measure(preset: str, precision: str, steps: int, every: int):
     cfg = PRESETS[preset]()
     samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
     draw = np.random.default_rng(0)
-    torch.use_deterministic_algorithms(True)                          # as train() runs
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32))
@@ -59,19 +59,20 @@ def measure(preset: str, precision: str, steps: int, every: int):
     cast = (torch.autocast(device_type="cpu", dtype=torch.bfloat16) if precision == "bf16"
             else nullcontext())
     start = time.perf_counter()
-    for step in range(1, steps + 1):
-        pick = draw.choice(len(samples), cfg.train.batch_size)       # a new batch each step
-        batch = collate([samples[i] for i in pick], cfg.inputs)
-        with cast:
-            loss = model.loss(batch)["total"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if step % every == 0:
-            yield {"preset": preset, "precision": precision, "step": step,
-                   "rss_gb": resident_gb(),
-                   "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
-                   "s_per_step": (time.perf_counter() - start) / step}
+    with train_determinism():                                         # as train() runs
+        for step in range(1, steps + 1):
+            pick = draw.choice(len(samples), cfg.train.batch_size)   # a new batch each step
+            batch = collate([samples[i] for i in pick], cfg.inputs)
+            with cast:
+                loss = model.loss(batch)["total"]
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if step % every == 0:
+                yield {"preset": preset, "precision": precision, "step": step,
+                       "rss_gb": resident_gb(),
+                       "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+                       "s_per_step": (time.perf_counter() - start) / step}
 
 
 def _print(row: dict, label: str) -> None:

@@ -7,7 +7,7 @@ CPU's (or GPU's) matrix-multiply rate that a training step reaches, measured in 
 For each preset and precision, batches of the preset's batch size are drawn from the sample
 town's scenes (with LiDAR), a new one each step as in training, and ``--steps`` AdamW steps
 (after 2 warm-up steps) are timed, forward + backward + optimiser, with
-``torch.use_deterministic_algorithms(True)`` as ``train`` runs; the median step is reported.
+the determinism ``train`` runs with; the median step is reported.
 (GFLOP per sample are counted on the first batch.) Printed per row:
 
 * ``samples/s`` and ``s/step``;
@@ -35,7 +35,8 @@ from contextlib import ExitStack, nullcontext
 from pathlib import Path
 from unittest import mock
 
-from worktree import add_revision_arguments, enter_package_root, run_at_revision
+from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
+                      train_determinism)
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -75,6 +76,9 @@ def _reference_paths():
         if hasattr(LocalAttentionLayer, "_attend_gathered"):
             stack.enter_context(mock.patch.object(LocalAttentionLayer, "_attend",
                                                   LocalAttentionLayer._attend_gathered))
+        if hasattr(LocalAttentionLayer, "_masked_form"):
+            stack.enter_context(mock.patch.object(LocalAttentionLayer, "_masked_form",
+                                                  lambda self, n, k: False))
         from mgtr_ref.model.dropout import Dropout
 
         def plain_dropout(self, x):
@@ -101,7 +105,8 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     draw = np.random.default_rng(0)         # a new batch each step, as training has
     batches = [collate([samples[i] for i in draw.choice(len(samples), size)], cfg.inputs)
                .to(device) for _ in range(steps + 3)]
-    torch.use_deterministic_algorithms(True)                          # as train() runs
+    determinism = ExitStack()
+    determinism.enter_context(train_determinism())             # as train() runs
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32)).to(device)
@@ -132,7 +137,7 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
             t = time.perf_counter()
             step(batch)
             times.append(time.perf_counter() - t)
-    torch.use_deterministic_algorithms(False)
+    determinism.close()
     seconds = statistics.median(times)
     flops = counter.get_total_flops() / size
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32

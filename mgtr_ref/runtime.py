@@ -12,6 +12,13 @@ only where the hardware computes it natively: a CUDA GPU that supports it, or a 
 AVX512-BF16 or AMX (x86) or the ARMv8.6 BF16 extension (Apple M2 and later); elsewhere bf16
 would be emulated and slower, so ``auto`` keeps fp32. ``resolve_precision`` says which and why.
 
+**Determinism.** ``deterministic()`` is the context training runs in:
+``torch.use_deterministic_algorithms`` (kernels that accumulate through indices add in a fixed
+order), without torch's debugging aid that then also fills every new tensor with NaN before
+its kernel writes it (``torch.utils.deterministic.fill_uninitialized_memory``): no code here
+reads memory it did not write, so the fill only cost time (several thousand fills a step,
+about 3 % of a ``small`` step).
+
 Deviations from the paper: none (the paper trains on GPUs and does not state its precision).
 """
 from __future__ import annotations
@@ -51,6 +58,21 @@ def configure_threads(threads: int | None = None) -> int:
                       "process shares them, and this run will be several times slower",
                       RuntimeWarning, stacklevel=2)
     return n
+
+
+@contextlib.contextmanager
+def deterministic():
+    """Deterministic kernels within, without the NaN fill of new tensors (module docstring);
+    both settings are restored on leaving."""
+    previous = (torch.are_deterministic_algorithms_enabled(),
+                torch.utils.deterministic.fill_uninitialized_memory)
+    torch.use_deterministic_algorithms(True)
+    torch.utils.deterministic.fill_uninitialized_memory = False
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(previous[0])
+        torch.utils.deterministic.fill_uninitialized_memory = previous[1]
 
 
 def _cpu_flags() -> set[str]:

@@ -60,7 +60,7 @@ from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTR, MGTRConfig
 from mgtr_ref.predictions import Predictions
 from mgtr_ref.run_log import TensorBoardLog
-from mgtr_ref.runtime import autocast, resolve_precision
+from mgtr_ref.runtime import autocast, deterministic, resolve_precision
 from mgtr_ref.utils import atomic_file, seed_everything
 
 RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl")  # what a fresh run replaces
@@ -254,17 +254,13 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     ``last.pt`` every that many steps. ``cache_dir``: the sample cache (default
     ``out_dir/cache``; content-keyed, so runs may share one). ``workers``: DataLoader workers.
     ``scenes``: train on the first that many scenes of ``data_files`` only.
-    Runs with ``torch.use_deterministic_algorithms``: the CPU kernels that accumulate
+    Runs in ``mgtr_ref.runtime.deterministic()``: the CPU kernels that accumulate
     gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
     and two runs with one seed drift apart by about 1e-4 within two epochs."""
-    previous = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(True)
-    try:
+    with deterministic():
         return _Run(config, data_files, out_dir, goals, device, epochs, progress, precision,
                     val_files, val_scenes, resume, checkpoint_every, cache_dir,
                     workers, scenes).run()
-    finally:
-        torch.use_deterministic_algorithms(previous)
 
 
 class _LossOf(torch.nn.Module):

@@ -156,19 +156,22 @@ for origin in (0.0, 37.0):
 # %% [markdown]
 # ## The local layer
 # The $N \times N$ mask wastes work: each row has only $k$ allowed keys. The local layer
-# projects keys and values once per token and computes the same function in one of two forms.
-# *Gathered*: each query's $k$ keys and values are gathered and attended to, memory $O(NkC)$.
-# *Spread*: for a chunk of queries, the scores against all keys come from one matrix product,
-# each query's $k$ neighbours are **picked** from them (`gather`: that is $\kappa$), the
-# masked softmax runs over those $k$ only, and the weights are spread back into a matrix that
-# is zero off the neighbourhoods and multiplied by the values. On a CPU two products over a
-# few hundred tokens cost less than many tiny matrix-vector products, so the layer takes the
-# spread form wherever it keeps no more memory than the gathered one ($N \le 2 k d_h$).
+# projects keys and values once per token and computes the same function in one of three
+# forms. *Gathered*: each query's $k$ keys and values are gathered and attended to, memory
+# $O(NkC)$. *Spread*: for a chunk of queries, the scores against all keys come from one matrix
+# product, each query's $k$ neighbours are **picked** from them (`gather`: that is $\kappa$),
+# the masked softmax runs over those $k$ only, and the weights are spread back into a matrix
+# that is zero off the neighbourhoods and multiplied by the values. *Masked*: the kNN sets as
+# a boolean mask in torch's fused `scaled_dot_product_attention`, which never writes the
+# $N \times N$ scores to memory but has no place for our dropout on the weights. On a CPU
+# products over a few hundred tokens cost less than many tiny matrix-vector products, so
+# wherever it keeps no more memory than the gathered form ($N \le 2 k d_h$) the layer takes
+# the masked form, or the spread one while it trains with dropout.
 # On the kNN mask it must equal the dense reference.
 
 # %%
-print(inspect.getsource(LocalAttentionLayer._attend))
-print(inspect.getsource(LocalAttentionLayer._attend_spread))
+print(inspect.getsource(LocalAttentionLayer._masked_form))
+print(inspect.getsource(LocalAttentionLayer._attend_masked))
 layer = encoder.layers[0]
 pe = sine_encoding(positions[..., :2], tokens.shape[-1])
 with torch.no_grad():

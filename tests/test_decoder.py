@@ -207,6 +207,41 @@ def test_every_parameter_gets_a_gradient(tiny_model):
     assert silent == []
 
 
+def test_fused_attention_paths_equal_the_written_out_ones(tiny_model):
+    """Without dropout the encoder's local attention and the decoder's cross-attention run in
+    the fused kernel; the whole model's loss and every gradient equal those of the written-out
+    forms (spread attention, softmax and product) to 1e-5 (fp32), padding and all."""
+    from unittest import mock
+
+    from mgtr_ref.model.attention import masked_attention, merge_heads, split_heads
+    from mgtr_ref.model.decoder import DecoderLayer
+    from mgtr_ref.model.local_attention import LocalAttentionLayer
+
+    model, batch = tiny_model
+    model.train()
+    assert model.config.encoder.dropout == 0 and model.config.decoder.dropout == 0
+
+    def loss_and_grads():
+        model.zero_grad()
+        loss = model.loss(batch)["total"]
+        loss.backward()
+        return loss.detach(), [p.grad.clone() for p in model.parameters()]
+
+    def written_out(self, query, context, keys):
+        q, k, v = (split_heads(f(x), self.h) for f, x in ((self.cross_q, query),
+                                                          (self.cross_k, context),
+                                                          (self.cross_v, context)))
+        return self.cross_o(merge_heads(masked_attention(q, k, v, keys[:, None])))
+
+    fused, fused_grads = loss_and_grads()
+    with mock.patch.object(LocalAttentionLayer, "_masked_form", lambda *a: False), \
+            mock.patch.object(DecoderLayer, "cross_attention", written_out):
+        plain, plain_grads = loss_and_grads()
+    torch.testing.assert_close(fused, plain, atol=1e-5, rtol=1e-5)
+    for a, b in zip(fused_grads, plain_grads, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5 * max(1.0, b.abs().max().item()), rtol=1e-5)
+
+
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_one_batch_can_be_overfit(tiny_model, precision):
     """300 steps on one batch of 4 targets: the most probable mode ends within 1 m of every

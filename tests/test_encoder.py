@@ -13,7 +13,8 @@ from mgtr_ref.model import config as model_config
 from mgtr_ref.model.encoder import MGTREncoder
 from mgtr_ref.model.future_state import future_state_loss
 from mgtr_ref.model.local_attention import (LocalAttentionLayer, allowed_from_knn,
-                                            dense_attention, distances, knn, smallest)
+                                            dense_attention, distances, knn, neighbour_mask,
+                                            smallest)
 from mgtr_ref.model.polyline_encoder import PolylineEncoder
 from mgtr_ref.model.positional_encoding import sine_encoding
 
@@ -200,11 +201,11 @@ def test_polyline_encoder_fast_path_equals_its_reference(case):
 
 
 @pytest.mark.parametrize("case", ["padded", "all_padded", "k_at_least_n"])
-def test_both_forms_of_local_attention_equal_the_dense_reference(case):
-    """The spread and the gathered form equal the dense reference on the same
-    neighbourhoods, in values and in gradients (fp32, 1e-5; a gradient to 1e-5 of its largest
-    element, since a parameter's gradient sums thousands of terms), whatever the chunking:
-    with padding, with a sample of padding only, and with k >= N."""
+def test_every_form_of_local_attention_equals_the_dense_reference(case):
+    """The masked (fused kernel), spread and gathered forms equal the dense reference on the
+    same neighbourhoods, in values and in gradients (fp32, 1e-5; a gradient to 1e-5 of its
+    largest element, since a parameter's gradient sums thousands of terms), whatever the
+    chunking: with padding, with a sample of padding only, and with k >= N."""
     torch.manual_seed(3)
     layer = LocalAttentionLayer(32, 4, 64, 0.0)
     n = 30
@@ -218,17 +219,20 @@ def test_both_forms_of_local_attention_equal_the_dense_reference(case):
     index, valid = knn(pos, mask, 40 if case == "k_at_least_n" else 5)
 
     def run(form):
-        with mock.patch.object(LocalAttentionLayer, "_attend", form):
+        masked = form is None
+        with mock.patch.object(LocalAttentionLayer, "_masked_form", lambda *a: masked), \
+                mock.patch.object(LocalAttentionLayer, "_attend", form):
             return layer(x, pe, index, valid, mask, chunk=7)
 
-    outputs = {"spread": run(LocalAttentionLayer._attend_spread),
+    outputs = {"masked": run(None),
+               "spread": run(LocalAttentionLayer._attend_spread),
                "gathered": run(LocalAttentionLayer._attend_gathered),
                "dense": dense_attention(layer, x, pe, mask, allowed_from_knn(index, valid, n))}
     params = [x, *layer.parameters()]
     probe = torch.randn(3, n, 32)                               # a loss with O(1) gradients
     grads = {name: torch.autograd.grad((out * probe).sum(), params)
              for name, out in outputs.items()}
-    for name in ("spread", "gathered"):
+    for name in ("masked", "spread", "gathered"):
         torch.testing.assert_close(outputs[name], outputs["dense"], atol=1e-5, rtol=1e-5)
         for a, b in zip(grads[name], grads["dense"], strict=True):
             torch.testing.assert_close(a, b, atol=1e-5 * max(1.0, b.abs().max().item()),
@@ -236,19 +240,34 @@ def test_both_forms_of_local_attention_equal_the_dense_reference(case):
         assert (outputs[name][~mask] == 0).all()
 
 
+def test_neighbour_mask_holds_the_neighbourhoods_and_never_an_empty_row():
+    """Each query's row allows exactly its valid neighbours; a query without any (padding)
+    sees only itself, so that no kernel meets a row with nothing to attend to."""
+    pos = torch.rand(2, 12, 3) * 10
+    mask = torch.ones(2, 12, dtype=torch.bool)
+    mask[1, 7:] = False
+    index, valid = knn(pos, mask, 4)
+    allowed = neighbour_mask(index, valid, 12)
+    for b in range(2):
+        for i in range(12):
+            expected = set(index[b, i][valid[b, i]].tolist()) or {i}
+            assert set(allowed[b, i].nonzero().flatten().tolist()) == expected
+
+
 def test_local_attention_takes_the_form_that_keeps_no_more_memory(monkeypatch):
-    """Spread (N·N·h kept) while N <= 2·k·d_h, gathered (N·k·C kept) beyond."""
-    layer = LocalAttentionLayer(32, 4, 64, 0.0)                              # d_h = 8
+    """Without dropout on the weights: the masked form while N <= 2·k·d_h; while training
+    with dropout, the spread form there; gathered (N·k·C kept) beyond, either way."""
     used = []
-    monkeypatch.setattr(LocalAttentionLayer, "_attend_spread",
-                        lambda self, *a: used.append("spread") or torch.zeros(1, 1, 32))
-    monkeypatch.setattr(LocalAttentionLayer, "_attend_gathered",
-                        lambda self, *a: used.append("gathered") or torch.zeros(1, 1, 32))
-    index = torch.zeros(1, 1, 4, dtype=torch.long)                           # k = 4
-    for n in (64, 65):                                                       # 2·k·d_h = 64
-        k = torch.zeros(1, 4, n, 8)
-        layer._attend(torch.zeros(1, 4, 1, 8), k, k, index, index > 0)
-    assert used == ["spread", "gathered"]
+    for form in ("_attend_masked", "_attend_spread", "_attend_gathered"):
+        monkeypatch.setattr(LocalAttentionLayer, form,
+                            lambda self, *a, form=form: used.append(form[8:])
+                            or torch.zeros(1, a[0].shape[2], 32))
+    for p, training in ((0.0, True), (0.1, False), (0.1, True)):
+        layer = LocalAttentionLayer(32, 4, 64, p).train(training)           # d_h = 8
+        for n in (64, 65):                                                   # 2·k·d_h = 64
+            x, index = torch.zeros(1, n, 32), torch.zeros(1, n, 4, dtype=torch.long)  # k = 4
+            layer(x, x, index, index > 0, torch.ones(1, n, dtype=torch.bool), chunk=n)
+    assert used == ["masked", "gathered", "masked", "gathered", "spread", "gathered"]
 
 
 def test_shape_buckets():

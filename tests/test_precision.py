@@ -42,6 +42,18 @@ def test_threads_follow_the_available_cores():
         torch.set_num_threads(before)
 
 
+def test_deterministic_context_sets_and_restores_both_settings():
+    """Training runs with deterministic kernels but without the NaN fill of new tensors, and
+    leaves torch as it found it, also when the run raises."""
+    fill = torch.utils.deterministic
+    assert not torch.are_deterministic_algorithms_enabled() and fill.fill_uninitialized_memory
+    with pytest.raises(KeyError), runtime.deterministic():
+        assert torch.are_deterministic_algorithms_enabled()
+        assert not fill.fill_uninitialized_memory
+        raise KeyError("a failing run")
+    assert not torch.are_deterministic_algorithms_enabled() and fill.fill_uninitialized_memory
+
+
 @pytest.fixture(scope="module")
 def batch_and_goals():
     cfg = tiny()

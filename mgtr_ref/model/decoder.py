@@ -130,11 +130,16 @@ class DecoderLayer(nn.Module):
 
     def cross_attention(self, query, context, keys):
         """query (B, K, C); context (B, N, C) encoder tokens with their PE; keys (B, K, N)
-        bool, each query's γ -> (B, K, C)."""
+        bool, each query's γ (never empty: it holds the target's own token) -> (B, K, C).
+        Without dropout on the attention weights (inference; training with ``dropout = 0``)
+        torch's fused ``scaled_dot_product_attention`` computes it."""
         q = split_heads(self.cross_q(query), self.h)                        # (B, h, K, dh)
         k = split_heads(self.cross_k(context), self.h)                      # (B, h, N, dh)
         v = split_heads(self.cross_v(context), self.h)
-        out = masked_attention(q, k, v, keys[:, None], self.drop)           # (B, h, K, dh)
+        if self.training and self.drop.p > 0:   # our dropout on the weights: written out
+            out = masked_attention(q, k, v, keys[:, None], self.drop)       # (B, h, K, dh)
+        else:                                   # the same function in the fused kernel
+            out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=keys[:, None])
         return self.cross_o(merge_heads(out))
 
     def forward(self, content, query_pe, context, keys, target_token):

@@ -29,7 +29,7 @@ from mgtr_ref.inputs.map_polylines import NUM_MAP_FEATURES
 from mgtr_ref.inputs.sample import Batch
 from mgtr_ref.model.config import EncoderConfig
 from mgtr_ref.model.future_state import FutureStateEnhancement
-from mgtr_ref.model.local_attention import LocalAttentionLayer, knn
+from mgtr_ref.model.local_attention import LocalAttentionLayer, knn, neighbour_mask
 from mgtr_ref.model.polyline_encoder import PolylineEncoder, mlp
 from mgtr_ref.model.positional_encoding import sine_encoding
 from mgtr_ref.model.shapes import bucket, pad_rows
@@ -104,8 +104,12 @@ class MGTREncoder(nn.Module):
         index, valid = knn(positions, mask, self.config.num_neighbors,
                            self.config.attention_chunk)                      # κ, once
         pe = sine_encoding(positions[..., :2], x.shape[-1])                  # PE (B, N, C)
+        n = x.shape[1]
+        allowed = (neighbour_mask(index, valid, n)                           # (B, N, N), once
+                   if any(layer._masked_form(n, index.shape[-1]) for layer in self.layers)
+                   else None)
         for layer in self.layers:  # Eq. (3), num_layers times
-            x = layer(x, pe, index, valid, mask, self.config.attention_chunk)
+            x = layer(x, pe, index, valid, mask, self.config.attention_chunk, allowed)
         a = batch.agent_features.shape[1]
         agents, future = self.future(x[:, :a], batch.agent_positions, batch.agent_token_mask)
         return EncoderOutput(tokens=x, positions=positions, mask=mask, agent_tokens=agents,

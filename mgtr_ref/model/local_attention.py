@@ -7,19 +7,27 @@
 ``κ`` returns, for every token, its ``k`` nearest valid tokens (3-D distance between token
 positions, the token itself included), found once per scene (``knn``) and used by all layers.
 Each query attends only to its neighbours. Keys and values are projected once per token, and
-one function is computed in one of two ways, chosen by size (``_attend``):
+one function is computed in one of three ways, chosen by size and by dropout:
 
-* **spread** (``_attend_spread``): for a chunk of queries, the scores ``q·k`` against all
-  ``N`` keys come from one matrix product and the ``k`` of ``κ`` are picked from them; after
-  the softmax over those ``k``, the weights are spread back into a (chunk × N) matrix that is
-  zero off the neighbourhoods and multiplied by all values, ``Σ_κ w·v``. It keeps O(N·N·h)
-  for the backward pass.
+* **masked** (``_attend_masked``): all queries against all ``N`` keys in torch's fused
+  ``scaled_dot_product_attention`` kernel, with the neighbourhoods as a boolean (B, N, N)
+  mask (``neighbour_mask``, built once per scene). The kernel never writes the N × N scores
+  to memory and its backward needs no scatter; it has no place for our dropout on the
+  attention weights, so it is taken whenever no such dropout is active (inference, and
+  training with ``dropout = 0`` as the Table III protocols do).
+* **spread** (``_attend_spread``), when training with dropout: for a chunk of queries, the
+  scores ``q·k`` against all ``N`` keys come from one matrix product and the ``k`` of ``κ``
+  are picked from them; after the softmax over those ``k`` (and the dropout), the weights are
+  spread back into a (chunk × N) matrix that is zero off the neighbourhoods and multiplied by
+  all values, ``Σ_κ w·v``. It keeps O(N·N·h) for the backward pass.
 * **gathered** (``_attend_gathered``): each query's ``k`` keys and values are gathered and
   attended to, a matrix-vector product per query; it keeps O(N·k·C).
 
-On CPU the two products of the spread form over a few hundred or thousand tokens cost less
-than the gathers, the many tiny products and the scatter-adds of their backward pass, so it
-is used wherever it keeps no more memory, ``N·h ≤ 2·k·C``, i.e. ``N ≤ 2·k·d_h`` (1,024 tokens
+On CPU the N² products of the first two over a few hundred or thousand tokens cost less than
+the gathers, the many tiny products and the scatter-adds of the gathered form's backward pass
+(``laptop`` sizes, B = 16, N = 400, forward + backward of one layer's attention: masked 31 ms,
+spread 53 ms, gathered 183 ms; ``paper`` sizes, B = 2, N = 2,000: 183, 259 and 319 ms), so they
+are used while they keep no more memory, ``N·h ≤ 2·k·C``, i.e. ``N ≤ 2·k·d_h`` (1,024 tokens
 for the ``laptop`` preset, 2,048 for ``paper``). ``knn`` works on chunks of queries, so its
 distance matrix is O(chunk·N).
 
@@ -153,8 +161,10 @@ class LocalAttentionLayer(nn.Module):
                                self.drop)                                     # (B, h, c, 1, dh)
         return merge_heads(out.squeeze(-2))                                   # (B, c, C)
 
-    def forward(self, x, pe, index, valid, token_mask, chunk: int = 256):
-        """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N).
+    def forward(self, x, pe, index, valid, token_mask, chunk: int = 256, allowed=None):
+        """x, pe (B, N, C); index, valid (B, N, k) from ``knn``; token_mask (B, N); allowed:
+        ``neighbour_mask(index, valid, N)`` if the caller has it (the encoder builds it once
+        for all layers), else built here when the masked form needs it.
 
         Queries are processed ``chunk`` at a time, so that the scores of one chunk bound the
         memory that is not kept for the backward pass."""
@@ -162,10 +172,30 @@ class LocalAttentionLayer(nn.Module):
         q = split_heads(self.q(x + pe), self.h)                          # Q = F + PE(F)
         k = split_heads(self.k(x + pe), self.h)                          # K before κ (B,h,N,dh)
         v = split_heads(self.v(x), self.h)                               # V before κ
-        attended = torch.cat([self._attend(q[:, :, s: s + chunk], k, v,
-                                           index[:, s: s + chunk], valid[:, s: s + chunk])
-                              for s in range(0, n, chunk)], 1)      # (B, N, C)
+        if self._masked_form(n, index.shape[-1]):
+            if allowed is None:
+                allowed = neighbour_mask(index, valid, n)
+            attended = self._attend_masked(q, k, v, allowed, valid)      # (B, N, C)
+        else:
+            attended = torch.cat([self._attend(q[:, :, s: s + chunk], k, v,
+                                               index[:, s: s + chunk], valid[:, s: s + chunk])
+                                  for s in range(0, n, chunk)], 1)       # (B, N, C)
         return self._finish(x, attended, token_mask)
+
+    def _masked_form(self, n: int, k: int) -> bool:
+        """Whether ``_attend_masked`` computes this layer: no dropout on the weights (the
+        fused kernel has no place for ours) and ``N ≤ 2·k·d_h``, where its N² scores cost
+        less than the other forms (module docstring)."""
+        dropping = self.training and self.drop.p > 0
+        return not dropping and n <= 2 * k * self.dh
+
+    def _attend_masked(self, q, k, v, allowed, valid):
+        """All N queries at once (B, h, N, dh) over the keys ``allowed`` (B, N, N) lets them
+        see, in ``scaled_dot_product_attention``'s fused kernel -> (B, N, C). Each query's
+        row of ``allowed`` holds its neighbours, plus the query itself where it has none (so
+        that no row is empty: some kernels return NaN there); those rows are zeroed after."""
+        out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=allowed[:, None])
+        return merge_heads(out) * valid.any(-1, keepdim=True)            # (B, N, C)
 
     def attention_weights(self, x, pe, index, valid) -> torch.Tensor:
         """(B, N, heads, k) attention of every token over its neighbours (for pictures)."""
@@ -184,6 +214,15 @@ def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.
     count = torch.zeros(index.shape[0], index.shape[1], n, dtype=torch.int32,
                         device=index.device)
     return count.scatter_add_(2, index, valid.int()) > 0
+
+
+def neighbour_mask(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
+    """(B, N, k) neighbourhoods -> (B, N, N) bool attention mask of ``_attend_masked``: the
+    allowed pairs, and the diagonal for queries without any valid neighbour (padding)."""
+    allowed = allowed_from_knn(index, valid, n)
+    lonely = ~valid.any(-1)                                                   # (B, N)
+    eye = torch.eye(n, dtype=torch.bool, device=index.device)
+    return allowed | (eye & lonely[..., None])
 
 
 def dense_attention(layer: LocalAttentionLayer, x, pe, token_mask, allowed=None):
