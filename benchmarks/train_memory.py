@@ -25,7 +25,7 @@ from contextlib import nullcontext
 from pathlib import Path
 
 from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
-                      train_determinism)
+                      train_determinism, train_optimizer)
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -55,7 +55,7 @@ def measure(preset: str, precision: str, steps: int, every: int):
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32))
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
+    opt = train_optimizer(model, cfg, "cpu")
     cast = (torch.autocast(device_type="cpu", dtype=torch.bfloat16) if precision == "bf16"
             else nullcontext())
     start = time.perf_counter()

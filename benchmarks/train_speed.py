@@ -18,9 +18,10 @@ the determinism ``train`` runs with; the median step is reported.
   of the same precision, measured in the same run.
 
 ``--reference`` adds rows for the kept reference paths (``PolylineEncoder.reference`` in place of
-its packed forward, ``LocalAttentionLayer._attend_gathered`` in place of the scores picked from
-one product, ``nn.Dropout`` in place of ``mgtr_ref.model.dropout``), so a speed-up is a ratio
-measured side by side. ``--baseline REV`` adds rows
+its packed forward, ``LocalAttentionLayer._attend_gathered`` in place of the fused kernel and
+the scores picked from one product, ``nn.Dropout`` in place of ``mgtr_ref.model.dropout``,
+AdamW's loop over parameters in place of its fused kernel), so a speed-up is a ratio measured
+side by side. ``--baseline REV`` adds rows
 for the package as it was at git revision ``REV`` (checked out in a temporary worktree and run
 in a subprocess right after, on the same machine): the speed-up against an earlier version.
 Run it alone: another process on the same cores slows every row several-fold.
@@ -36,7 +37,7 @@ from pathlib import Path
 from unittest import mock
 
 from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
-                      train_determinism)
+                      train_determinism, train_optimizer)
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -110,7 +111,9 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32)).to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
+    opt = (torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate,   # the loop
+                             weight_decay=cfg.train.weight_decay) if reference  # over params
+           else train_optimizer(model, cfg, device))
     # torch.autocast directly, not mgtr_ref.runtime.autocast: a --baseline revision may
     # predate mgtr_ref.runtime.
     cast = (torch.autocast(device_type=device, dtype=torch.bfloat16) if precision == "bf16"

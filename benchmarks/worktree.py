@@ -9,7 +9,7 @@ a speed-up or a memory saving is measured side by side on the same machine in on
 A script takes part with ``add_revision_arguments(parser, help)`` and, after parsing,
 ``tree = enter_package_root(args)``: the tree whose package is now imported and whose data
 files it should read. ``train_determinism()`` is the determinism context of that package's
-``train``.
+``train``, and ``train_optimizer(model, config, device)`` its optimiser.
 """
 from __future__ import annotations
 
@@ -75,3 +75,16 @@ def train_determinism():
     except ImportError:
         return _deterministic_algorithms()
     return deterministic()
+
+
+def train_optimizer(model, config, device: str):
+    """The optimiser ``train`` of the imported package builds (``mgtr_ref.training.optimizer``),
+    or, for a revision from before it, the plain AdamW it used then."""
+    import torch
+
+    try:
+        from mgtr_ref.training import optimizer
+    except ImportError:
+        return torch.optim.AdamW(model.parameters(), lr=config.train.learning_rate,
+                                 weight_decay=config.train.weight_decay)
+    return optimizer(model, config.train, device)
