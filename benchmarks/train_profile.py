@@ -38,6 +38,7 @@ from mgtr_ref.model.local_attention import knn, neighbour_mask
 from mgtr_ref.model.mgtr import MGTR, PRESETS
 from mgtr_ref.model.positional_encoding import sine_encoding
 from mgtr_ref.runtime import deterministic
+from mgtr_ref.training import optimizer
 
 TOWN = Path(__file__).resolve().parents[1] / "data_samples/town/samples.tfrecord-00000-of-00001"
 
@@ -123,7 +124,7 @@ def main() -> None:
     torch.manual_seed(0)
     goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
     model = MGTR(cfg, goals.astype(np.float32)).train()
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate)
+    opt = optimizer(model, cfg.train, "cpu")                         # as train() builds it
     cast = (torch.autocast("cpu", dtype=torch.bfloat16) if args.precision == "bf16"
             else nullcontext())
 
