@@ -166,8 +166,8 @@ class LocalAttentionLayer(nn.Module):
         ``neighbour_mask(index, valid, N)`` if the caller has it (the encoder builds it once
         for all layers), else built here when the masked form needs it.
 
-        Queries are processed ``chunk`` at a time, so that the scores of one chunk bound the
-        memory that is not kept for the backward pass."""
+        The spread and gathered forms process the queries ``chunk`` at a time, so that the
+        scores of one chunk bound the memory that is not kept for the backward pass."""
         b, n, _ = x.shape
         q = split_heads(self.q(x + pe), self.h)                          # Q = F + PE(F)
         k = split_heads(self.k(x + pe), self.h)                          # K before κ (B,h,N,dh)
