@@ -91,7 +91,7 @@ for name, p in PROTOCOLS.items():
 # interrupted one continues from its last checkpoint (bit-exactly, notebook 09's engine).
 #
 # ```bash
-# mgtr-ref ablation --protocol quick --out runs/table3-quick            # ~30 min, 1 seed
+# mgtr-ref ablation --protocol quick --out runs/table3-quick            # ~20 min, 1 seed
 # mgtr-ref ablation --protocol laptop --out runs/table3 --seeds 0 1 2   # hours, resumable
 # ```
 #

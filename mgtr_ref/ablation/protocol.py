@@ -5,7 +5,7 @@ A protocol fixes everything an ablation number depends on except the row and the
 ==========  =====  ======  =====  ======  =====  =========================================
 protocol    train  test    model  epochs  seeds  for
 ==========  =====  ======  =====  ======  =====  =========================================
-``quick``   400    100     small  8       0      a class or a first look (~30 min, 2 cores)
+``quick``   400    100     small  8       0      a class or a first look (~20 min, 2 cores)
 ``laptop``  1,200  500     small  6       0 1 2  the committed results (~3 h, 2 cores)
 ==========  =====  ======  =====  ======  =====  =========================================
 
