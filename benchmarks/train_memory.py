@@ -21,11 +21,10 @@ import argparse
 import json
 import resource
 import time
-from contextlib import nullcontext
 from pathlib import Path
 
-from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
-                      train_determinism, train_optimizer)
+from train_setup import TrainingBench, train_determinism
+from worktree import add_revision_arguments, enter_package_root, run_at_revision
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -43,37 +42,18 @@ def resident_gb() -> float:
 def measure(preset: str, precision: str, steps: int, every: int):
     """Yield one record every ``every`` steps (module docstring)."""
     import numpy as np
-    import torch
 
-    from mgtr_ref.inputs.sample import collate, scene_samples
-    from mgtr_ref.io import read_scenarios
-    from mgtr_ref.model.mgtr import MGTR, PRESETS
-
-    cfg = PRESETS[preset]()
-    samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
+    bench = TrainingBench(TOWN, preset, precision)
     draw = np.random.default_rng(0)
-    torch.manual_seed(0)
-    goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
-    model = MGTR(cfg, goals.astype(np.float32))
-    opt = train_optimizer(model, cfg, "cpu")
-    cast = (torch.autocast(device_type="cpu", dtype=torch.bfloat16) if precision == "bf16"
-            else nullcontext())
     start = time.perf_counter()
     with train_determinism():                                         # as train() runs
         for step in range(1, steps + 1):
-            pick = draw.choice(len(samples), cfg.train.batch_size)   # a new batch each step
-            batch = collate([samples[i] for i in pick], cfg.inputs)
-            with cast:
-                loss = model.loss(batch)["total"]
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+            bench.step(bench.batch(draw))                             # a new batch each step
             if step % every == 0:
                 yield {"preset": preset, "precision": precision, "step": step,
                        "rss_gb": resident_gb(),
                        "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
                        "s_per_step": (time.perf_counter() - start) / step}
-
 
 def _print(row: dict, label: str) -> None:
     print(f"{label:<10}{row['preset']:>7} {row['precision']:>5}  step {row['step']:4d}  "

@@ -23,22 +23,19 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile
+from train_setup import TrainingBench
 
 from mgtr_ref.inputs.agent_polylines import VELOCITY
-from mgtr_ref.inputs.sample import collate, scene_samples
-from mgtr_ref.io import read_scenarios
 from mgtr_ref.model.encoder import EncoderOutput
 from mgtr_ref.model.local_attention import knn, neighbour_mask
 from mgtr_ref.model.mgtr import MGTR, PRESETS
 from mgtr_ref.model.positional_encoding import sine_encoding
 from mgtr_ref.runtime import deterministic
-from mgtr_ref.training import optimizer
 
 TOWN = Path(__file__).resolve().parents[1] / "data_samples/town/samples.tfrecord-00000-of-00001"
 
@@ -116,24 +113,10 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=20)
     ap.add_argument("--shapes", action="store_true", help="group operators by input shapes")
     args = ap.parse_args()
-    cfg = PRESETS[args.preset]()
-    samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
+    bench = TrainingBench(TOWN, args.preset, args.precision)
+    cfg, model, step = bench.cfg, bench.model, bench.step
     draw = np.random.default_rng(0)
-    batches = [collate([samples[i] for i in draw.choice(len(samples), cfg.train.batch_size)],
-                       cfg.inputs) for _ in range(args.steps + 5)]
-    torch.manual_seed(0)
-    goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
-    model = MGTR(cfg, goals.astype(np.float32)).train()
-    opt = optimizer(model, cfg.train, "cpu")                         # as train() builds it
-    cast = (torch.autocast("cpu", dtype=torch.bfloat16) if args.precision == "bf16"
-            else nullcontext())
-
-    def step(batch):
-        with cast:
-            loss = model.loss(batch)["total"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    batches = [bench.batch(draw) for _ in range(args.steps + 5)]
 
     print(f"{args.preset} {args.precision}, batch {cfg.train.batch_size}, "
           f"{torch.get_num_threads()} threads, torch {torch.__version__}")
@@ -142,7 +125,7 @@ def main() -> None:
         with profile(activities=[ProfilerActivity.CPU], record_shapes=args.shapes) as prof:
             for batch in batches[5:]:
                 step(batch)
-        for name, ms in parts(model, cast, batches[:5]).items():
+        for name, ms in parts(model, bench.cast, batches[:5]).items():
             print(f"  {name:<26} {ms:7.1f} ms forward + backward")
     events = prof.key_averages(group_by_input_shape=args.shapes)
     total = sum(e.self_cpu_time_total for e in events)

@@ -36,8 +36,8 @@ from contextlib import ExitStack, nullcontext
 from pathlib import Path
 from unittest import mock
 
-from worktree import (add_revision_arguments, enter_package_root, run_at_revision,
-                      train_determinism, train_optimizer)
+from train_setup import TrainingBench, train_determinism
+from worktree import add_revision_arguments, enter_package_root, run_at_revision
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
@@ -96,51 +96,23 @@ def measure(preset: str, precision: str, steps: int, device: str, reference: boo
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from mgtr_ref.inputs.sample import collate, scene_samples
-    from mgtr_ref.io import read_scenarios
-    from mgtr_ref.model.mgtr import MGTR, PRESETS
-
-    cfg = PRESETS[preset]()
-    samples = [s for scene in read_scenarios(TOWN) for s in scene_samples(scene, cfg.inputs)]
-    size = cfg.train.batch_size
+    bench = TrainingBench(TOWN, preset, precision, device, plain_adamw=reference)
     draw = np.random.default_rng(0)         # a new batch each step, as training has
-    batches = [collate([samples[i] for i in draw.choice(len(samples), size)], cfg.inputs)
-               .to(device) for _ in range(steps + 3)]
-    determinism = ExitStack()
-    determinism.enter_context(train_determinism())             # as train() runs
-    torch.manual_seed(0)
-    goals = np.random.default_rng(0).normal(size=(3, cfg.decoder.num_goals, 2)) * 20
-    model = MGTR(cfg, goals.astype(np.float32)).to(device)
-    opt = (torch.optim.AdamW(model.parameters(), lr=cfg.train.learning_rate,   # the loop
-                             weight_decay=cfg.train.weight_decay) if reference  # over params
-           else train_optimizer(model, cfg, device))
-    # torch.autocast directly, not mgtr_ref.runtime.autocast: a --baseline revision may
-    # predate mgtr_ref.runtime.
-    cast = (torch.autocast(device_type=device, dtype=torch.bfloat16) if precision == "bf16"
-            else nullcontext())
-
-    def step(batch):
-        with cast:
-            loss = model.loss(batch)["total"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if device == "cuda":
-            torch.cuda.synchronize()
-
-    with _reference_paths():  # the useful FLOPs: counted once, on the reference path
-        counter = FlopCounterMode(display=False)
-        with counter:
-            step(batches[0])
-    with _reference_paths() if reference else nullcontext():
-        for batch in batches[1:3]:
-            step(batch)
-        times = []
-        for batch in batches[3:]:
-            t = time.perf_counter()
-            step(batch)
-            times.append(time.perf_counter() - t)
-    determinism.close()
+    batches = [bench.batch(draw) for _ in range(steps + 3)]
+    size = bench.cfg.train.batch_size
+    with train_determinism():                                         # as train() runs
+        with _reference_paths():  # the useful FLOPs: counted once, on the reference path
+            counter = FlopCounterMode(display=False)
+            with counter:
+                bench.step(batches[0])
+        with _reference_paths() if reference else nullcontext():
+            for batch in batches[1:3]:
+                bench.step(batch)
+            times = []
+            for batch in batches[3:]:
+                t = time.perf_counter()
+                bench.step(batch)
+                times.append(time.perf_counter() - t)
     seconds = statistics.median(times)
     flops = counter.get_total_flops() / size
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32

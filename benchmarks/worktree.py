@@ -8,13 +8,11 @@ a speed-up or a memory saving is measured side by side on the same machine in on
 
 A script takes part with ``add_revision_arguments(parser, help)`` and, after parsing,
 ``tree = enter_package_root(args)``: the tree whose package is now imported and whose data
-files it should read. ``train_determinism()`` is the determinism context of that package's
-``train``, and ``train_optimizer(model, config, device)`` its optimiser.
+files it should read.
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import subprocess
 import sys
@@ -54,37 +52,3 @@ def run_at_revision(rev: str, script: str, args: list[str]) -> list[dict]:
                             str(tree)], check=True)
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
-
-@contextlib.contextmanager
-def _deterministic_algorithms():
-    import torch
-
-    previous = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(True)
-    try:
-        yield
-    finally:
-        torch.use_deterministic_algorithms(previous)
-
-
-def train_determinism():
-    """The context ``train`` of the imported package runs in: ``mgtr_ref.runtime.deterministic``,
-    or, for a revision from before it, plain ``torch.use_deterministic_algorithms``."""
-    try:
-        from mgtr_ref.runtime import deterministic
-    except ImportError:
-        return _deterministic_algorithms()
-    return deterministic()
-
-
-def train_optimizer(model, config, device: str):
-    """The optimiser ``train`` of the imported package builds (``mgtr_ref.training.optimizer``),
-    or, for a revision from before it, the plain AdamW it used then."""
-    import torch
-
-    try:
-        from mgtr_ref.training import optimizer
-    except ImportError:
-        return torch.optim.AdamW(model.parameters(), lr=config.train.learning_rate,
-                                 weight_decay=config.train.weight_decay)
-    return optimizer(model, config.train, device)

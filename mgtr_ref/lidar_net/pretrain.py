@@ -35,6 +35,7 @@ from torch.nn import functional as F
 from mgtr_ref.lidar_net.extractor import save_checkpoint
 from mgtr_ref.lidar_net.network import LidarSegNet, voxel_batch
 from mgtr_ref.lidar_net.voxelize import NUM_CLASSES, VoxelGrid, Voxels, voxelize
+from mgtr_ref.runtime import deterministic
 from mgtr_ref.scenario import LidarClass
 
 
@@ -174,16 +175,13 @@ def pretrain(train_paths, val_paths, out, config: PretrainConfig | None = None,
              grid: VoxelGrid | None = None, progress: bool = True, command: str = "") -> dict:
     """Train, score on ``val_paths`` after every epoch, write the best weights to ``out``.
 
-    Runs with ``torch.use_deterministic_algorithms``: PyTorch's CPU kernels that accumulate
-    gradients through indices (the voxel gathers) otherwise add in a thread-dependent order,
-    and two runs with one seed would drift apart by about 1e-7 per step."""
+    Runs in ``mgtr_ref.runtime.deterministic()``, as ``train`` does: PyTorch's CPU kernels that
+    accumulate gradients through indices (the voxel gathers) otherwise add in a
+    thread-dependent order, and two runs with one seed would drift apart by about 1e-7 per
+    step."""
     config, grid = config or PretrainConfig(), grid or VoxelGrid()
-    previous = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(True)  # CPU scatter/gather sums in a fixed order
-    try:
+    with deterministic():                    # CPU scatter/gather sums in a fixed order
         return _pretrain(train_paths, val_paths, out, config, grid, progress, command)
-    finally:
-        torch.use_deterministic_algorithms(previous)
 
 
 def _pretrain(train_paths, val_paths, out, config: PretrainConfig, grid: VoxelGrid,

@@ -139,7 +139,8 @@ class DecoderLayer(nn.Module):
         if self.training and self.drop.p > 0:   # our dropout on the weights: written out
             out = masked_attention(q, k, v, keys[:, None], self.drop)       # (B, h, K, dh)
         else:                                   # the same function in the fused kernel
-            out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=keys[:, None])
+            out = nn.functional.scaled_dot_product_attention(
+                q, k, v, attn_mask=keys[:, None])                           # (B, h, K, dh)
         return self.cross_o(merge_heads(out))
 
     def forward(self, content, query_pe, context, keys, target_token):

@@ -194,7 +194,8 @@ class LocalAttentionLayer(nn.Module):
         see, in ``scaled_dot_product_attention``'s fused kernel -> (B, N, C). Each query's
         row of ``allowed`` holds its neighbours, plus the query itself where it has none (so
         that no row is empty: some kernels return NaN there); those rows are zeroed after."""
-        out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=allowed[:, None])
+        out = nn.functional.scaled_dot_product_attention(q, k, v,
+                                                         attn_mask=allowed[:, None])  # (B,h,N,dh)
         return merge_heads(out) * valid.any(-1, keepdim=True)            # (B, N, C)
 
     def attention_weights(self, x, pe, index, valid) -> torch.Tensor:
@@ -217,11 +218,12 @@ def allowed_from_knn(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.
 
 
 def neighbour_mask(index: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tensor:
-    """(B, N, k) neighbourhoods -> (B, N, N) bool attention mask of ``_attend_masked``: the
-    allowed pairs, and the diagonal for queries without any valid neighbour (padding)."""
+    """κ of Eq. (3) as the (B, N, N) bool attention mask of ``_attend_masked``, from the
+    (B, N, k) neighbourhoods: the allowed pairs, and the diagonal for queries without any
+    valid neighbour (padding)."""
     allowed = allowed_from_knn(index, valid, n)
     lonely = ~valid.any(-1)                                                   # (B, N)
-    eye = torch.eye(n, dtype=torch.bool, device=index.device)
+    eye = torch.eye(n, dtype=torch.bool, device=index.device)                 # (N, N)
     return allowed | (eye & lonely[..., None])
 
 
