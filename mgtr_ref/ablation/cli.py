@@ -1,26 +1,37 @@
 """``mgtr-ref ablation``: the paper's Table III in one command (``mgtr_ref.ablation``).
 
-    mgtr-ref ablation --protocol quick|laptop --out DIR [--data DIR] [--seeds 0 1 2]
+    mgtr-ref ablation [run] --protocol quick|laptop --out DIR [--data DIR] [--seeds 0 1 2]
                       [--rows ROW ...] [--device cuda] [--nproc N] [--workers N]
                       [--epochs N] [--train-scenes N] [--test-scenes N]
+    mgtr-ref ablation report --from DIR        restate DIR's summary from its results.json
+    mgtr-ref ablation plan --from DIR --effect 0.005 [--metric mAP/average] [--subset NAME]
+                      [--power 0.8] [--scenes 500 1000 2000 5000]
 
 Without ``--data`` the protocol's scenes are simulated into ``DIR/data``. Run it again after a
 stop: finished runs are skipped and an interrupted one resumes. ``--epochs``,
 ``--train-scenes`` and ``--test-scenes`` change the protocol (its name gains ``+custom``).
+``report`` recomputes the seed-level inference of a results folder without its runs
+(``mgtr_ref.ablation.stored``); ``plan`` prints the seeds and test scenes a step of
+``--effect`` needs and the hours they take (``mgtr_ref.ablation.plan``).
 
 Deviations from the paper: see ``mgtr_ref.ablation.protocol``.
 """
 from __future__ import annotations
 
+import argparse
 import sys
 
-from mgtr_ref.cli_checks import check_device, nonnegative_int, positive_int
+from mgtr_ref.cli_checks import check_device, nonnegative_int, positive_float, positive_int
 
 
 def _ablation(args) -> None:
     from mgtr_ref.ablation.protocol import ABLATION_ROWS, PROTOCOLS
     from mgtr_ref.ablation.runner import run_ablation
 
+    if args.action != "run":
+        return _report_or_plan(args)
+    if args.out is None:
+        raise ValueError("--out: required (the output folder of the runs and results)")
     check_device(args.device)
     protocol = PROTOCOLS[args.protocol].with_overrides(
         seeds=args.seeds, epochs=args.epochs, train_scenes=args.train_scenes,
@@ -40,13 +51,53 @@ def _ablation(args) -> None:
               f"{f['mean']:>9.3f} ± {f['std']:.2f}")
 
 
+def _report_or_plan(args) -> None:
+    if args.source is None:
+        raise ValueError(f"--from: required by 'mgtr-ref ablation {args.action}' (a results "
+                         f"folder, e.g. book/results/laptop)")
+    if args.action == "report":
+        from mgtr_ref.ablation.stored import restate_folder
+
+        restate_folder(args.source)
+        return
+    if args.effect is None:
+        raise ValueError("--effect: required by 'mgtr-ref ablation plan' (the step to detect, "
+                         "e.g. 0.005 average mAP)")
+    from mgtr_ref.ablation.plan import DEFAULT_SCENES, plan
+
+    plan(args.source, args.effect, args.metric, args.subset, args.power,
+         args.scenes or DEFAULT_SCENES)
+
+
+def _power(text: str) -> float:
+    value = positive_float(text)
+    if not 0.05 < value < 1:
+        raise argparse.ArgumentTypeError(f"must be between 0.05 and 1, got {value}")
+    return value
+
+
 def add_command(sub) -> None:
     """Register ``mgtr-ref ablation``."""
     from mgtr_ref.ablation.protocol import ABLATION_ROWS, PROTOCOLS
 
-    p = sub.add_parser("ablation", help="run the paper's Table III ablation (resumable)")
+    p = sub.add_parser("ablation", help="run the paper's Table III ablation (resumable), "
+                       "restate its summary (report) or plan its seeds (plan)")
+    p.add_argument("action", nargs="?", choices=("run", "report", "plan"), default="run",
+                   help="run (default): train and score; report: restate a results folder's "
+                   "summary; plan: seeds and test scenes for a given effect")
     p.add_argument("--protocol", choices=sorted(PROTOCOLS), default="quick")
-    p.add_argument("--out", required=True, help="output folder (runs, results)")
+    p.add_argument("--out", help="output folder (runs, results); needed by run")
+    p.add_argument("--from", dest="source", help="results folder or results.json (report, "
+                   "plan)")
+    p.add_argument("--effect", type=positive_float, help="plan: the step to detect, in the "
+                   "metric's units (e.g. 0.005 average mAP, 0.05 m minFDE)")
+    p.add_argument("--metric", default="mAP/average", help="plan: <metric>/<type or average> "
+                   "(default mAP/average)")
+    p.add_argument("--subset", help="plan: a subset of the results (pedestrian_unmapped, "
+                   "vehicle_construction)")
+    p.add_argument("--power", type=_power, default=0.8, help="plan: power (default 0.8)")
+    p.add_argument("--scenes", type=positive_int, nargs="+",
+                   help="plan: test-set sizes to plan for (default 500 1000 2000 5000)")
     p.add_argument("--data", help="folder with train.tfrecord-* and test.tfrecord-* shards "
                    "(default: simulate them into OUT/data)")
     p.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the protocol's)")

@@ -1,15 +1,19 @@
-"""Table III from the scored runs: means over seeds, paired differences with bootstrap
-intervals, the LiDAR subsets, and the committed ``results.json``, ``results.md``,
+"""Table III from the scored runs: means over seeds, each step's paired differences with
+seed-level inference, the LiDAR subsets, and the committed ``results.json``, ``results.md``,
 ``ablation.png``.
 
 For every row and metric (mAP, soft mAP, minADE, minFDE, miss rate; averaged over the nine
 type x horizon values and per type, as the paper lays them out) the mean and the standard
 deviation over seeds (``ddof = 1``; 0 with one seed). For every row after the first, its
-difference from the previous row: per seed, and averaged over seeds, each with a 95 % scenario
-bootstrap interval (``mgtr_ref.metrics.bootstrap``: the test scenes are redrawn, the same
-draws for every run, so the interval is that of the paired difference). A difference whose
-interval excludes 0 *and* exceeds the seeds' spread is a measured effect; the others are not.
-The same tables on the two subsets of ``mgtr_ref.ablation.subsets``.
+difference from the previous row, paired by seed, as an entry of ``mgtr_ref.ablation.steps``:
+the per-seed differences, their scene-only bootstrap intervals (``mgtr_ref.metrics.bootstrap``:
+the test scenes redrawn, the same draws for every run), and the seed-level inference of
+``mgtr_ref.ablation.inference`` (an interval holding the training noise of the seeds *and*
+the test scenes' noise, p-values, Holm's adjustment, the minimum detectable effect, a
+verdict), after the failed-run rule of ``mgtr_ref.ablation.failed_runs`` and with every run.
+The same tables on the two subsets of ``mgtr_ref.ablation.subsets``. ``results.json`` keeps
+the variance parts of every step, so that a summary, the planner (``mgtr_ref.ablation.plan``)
+and a reader can recompute every number without the runs.
 
 Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
 
@@ -27,16 +31,17 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtr_ref.ablation.failed_runs import RULE, failed_runs, kept_seeds, training_summary
+from mgtr_ref.ablation.inference import variance_parts
 from mgtr_ref.ablation.protocol import PAPER_TABLE_III, ROW_TITLES, Protocol
+from mgtr_ref.ablation.steps import HIGHER_IS_BETTER, analyse, judge
 from mgtr_ref.ablation.subsets import SUBSETS, restrict, subset_tracks
 from mgtr_ref.metrics.bootstrap import check_paired, group_weights, scenario_draws
 from mgtr_ref.metrics.config import REPORTED_TYPES
 from mgtr_ref.metrics.evaluate import scenario_inputs
 from mgtr_ref.metrics.motion_metrics import aggregate, group_statistics
 
-METRICS = ("mAP", "SoftmAP", "minADE", "minFDE", "MissRate")
-HIGHER_IS_BETTER = {"mAP": True, "SoftmAP": True, "minADE": False, "minFDE": False,
-                    "MissRate": False}
+METRICS = tuple(HIGHER_IS_BETTER)    # mAP, SoftmAP, minADE, minFDE, MissRate
 TYPES = tuple(name.lower() for name in REPORTED_TYPES)   # vehicle, pedestrian, cyclist
 BASELINE = "constant_velocity"
 
@@ -74,28 +79,36 @@ def _interval(samples: np.ndarray) -> list | None:
     return [float(x) for x in np.percentile(samples, [2.5, 97.5])]
 
 
-def _table(evaluated: dict, rows, seeds, draws) -> dict:
-    """Means over seeds and paired differences for one set of scenes. ``evaluated[(row,
-    seed)]`` = (values, stats); ``evaluated[BASELINE]`` likewise."""
+def _table(evaluated: dict, rows, seeds, draws, failed: dict | None = None) -> dict:
+    """Means over seeds and one ``mgtr_ref.ablation.steps`` entry per step and metric, for
+    one set of scenes. ``evaluated[(row, seed)]`` = (values, stats); ``evaluated[BASELINE]``
+    likewise; ``failed``: the failed-run rule's verdicts (``None``: not applied)."""
     keys = [f"{m}/{t}" for m in METRICS for t in ("average", *TYPES)]
     boot = {run: _draw_values(stats, draws) for run, (_, stats) in evaluated.items()}
+    scenes = draws.shape[1]
     out = {"baseline": evaluated[BASELINE][0], "rows": {}, "differences": {}}
     for row in rows:
         out["rows"][row] = {k: _mean_std([evaluated[(row, s)][0][k.split("/")[0]]
                                           [k.split("/")[1]] for s in seeds]) for k in keys}
+    excluded = bool(failed) and any((r, s) in failed for r in rows for s in seeds)
     for previous, row in zip(rows[:-1], rows[1:], strict=True):
+        kept = kept_seeds(seeds, failed, row, previous) if excluded else None
         diffs = {}
         for k in keys:
             m, t = k.split("/")
-            per_seed = [{"seed": s, "value": evaluated[(row, s)][0][m][t]
-                         - evaluated[(previous, s)][0][m][t],
-                         "ci95": _interval(boot[(row, s)][k] - boot[(previous, s)][k])}
-                        for s in seeds]
-            mean_draws = np.mean([boot[(row, s)][k] - boot[(previous, s)][k] for s in seeds],
-                                 axis=0)
-            diffs[k] = {"mean": float(np.mean([d["value"] for d in per_seed])),
-                        "ci95": _interval(mean_draws), "per_seed": per_seed}
+            values = [evaluated[(row, s)][0][m][t] - evaluated[(previous, s)][0][m][t]
+                      for s in seeds]
+            paired = np.stack([boot[(row, s)][k] - boot[(previous, s)][k] for s in seeds],
+                              axis=1)                                      # (D, n)
+            diffs[k] = {"mean": float(np.mean(values)), "scene_ci95": _interval(
+                            paired.mean(axis=1)),
+                        "per_seed": [{"seed": s, "value": v, "scene_ci95": _interval(
+                            paired[:, i])} for i, (s, v) in enumerate(zip(seeds, values,
+                                                                          strict=True))],
+                        **analyse(values, lambda idx, p=paired, v=values: variance_parts(
+                            np.asarray(v)[idx], p[:, idx], scenes), seeds, kept)}
         out["differences"][row] = diffs
+    judge(out, rows)
     return out
 
 
@@ -120,11 +133,20 @@ def summarise(out: Path, protocol: Protocol, rows, scenarios, say=print) -> dict
     runs = {(row, s): Predictions.load(out / "runs" / f"{row}-seed{s}" / "test_predictions.npz")
             for row in rows for s in seeds}
     runs[BASELINE] = Predictions.load(out / "runs" / BASELINE / "test_predictions.npz")
+    training = {(row, s): training_summary(out / "runs" / f"{row}-seed{s}") for row in rows
+                for s in seeds}
+    failed = failed_runs(training, protocol.epochs)
+    for (row, s), why in sorted(failed.items()):
+        say(f"failed-run rule: {row}, seed {s}: {why}")
     draws = scenario_draws(len(scenarios), protocol.bootstrap_draws, seed=0)
     say(f"bootstrap: {protocol.bootstrap_draws} draws of {len(scenarios)} test scenes")
     result = {"scenes": len(scenarios),
               "agents": int(sum(len(s.tracks_to_predict) for s in scenarios)),
-              **_table(_evaluate(runs, scenarios), list(rows), seeds, draws)}
+              "failed_run_rule": {"applied": True, "rule": RULE,
+                                  "failed": [{"row": r, "seed": s, "why": why}
+                                             for (r, s), why in sorted(failed.items())]},
+              "training": {f"{r}-seed{s}": v for (r, s), v in training.items()},
+              **_table(_evaluate(runs, scenarios), list(rows), seeds, draws, failed)}
     tracks = [subset_tracks(s) for s in scenarios]
     result["subsets"] = {}
     for name in SUBSETS:
@@ -135,7 +157,7 @@ def summarise(out: Path, protocol: Protocol, rows, scenarios, say=print) -> dict
         sub_draws = scenario_draws(len(chosen), protocol.bootstrap_draws, seed=1)
         result["subsets"][name] = {
             "scenes": len(chosen), "agents": int(sum(len(s.tracks_to_predict) for s in chosen)),
-            **_table(_evaluate(runs, chosen), list(rows), seeds, sub_draws)}
+            **_table(_evaluate(runs, chosen), list(rows), seeds, sub_draws, failed)}
     return result
 
 
@@ -187,9 +209,7 @@ def _clean(value):
 def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=None,
                   say=print, command: str | None = None) -> dict:
     """Summarise and write ``results.json``, ``results.md`` and ``ablation.png`` in ``out``."""
-    from mgtr_ref.ablation.report import plot_results, results_markdown
     from mgtr_ref.ablation.runner import first_scenarios, read_timings
-    from mgtr_ref.utils import atomic_file
 
     if scenarios is None:
         scenarios = first_scenarios(test_files, protocol.test_scenes)
@@ -204,11 +224,26 @@ def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=Non
                         "wall_minutes": round(seconds / 60, 1)},
                "paper": PAPER_TABLE_III, "titles": ROW_TITLES,
                **summarise(out, protocol, rows, scenarios, say)}
-    results = _clean(results)
-    with atomic_file(out / "results.json") as fh:
-        fh.write((json.dumps(results, indent=1, allow_nan=False) + "\n").encode())
-    with atomic_file(out / "results.md") as fh:
-        fh.write(results_markdown(results).encode())
-    plot_results(results, out / "ablation.png")
+    results = write_summary_files(out, results)
     say(f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / 'ablation.png'}")
+    return results
+
+
+def write_summary_files(out: Path, results: dict) -> dict:
+    """``results.json``, ``results.md`` and ``ablation.png`` of ``results`` in ``out``, each
+    written atomically (the picture to a temporary name first); returns the strict-JSON
+    results."""
+    from mgtr_ref.ablation.report import plot_results, results_markdown
+    from mgtr_ref.utils import atomic_file
+
+    results = _clean(results)
+    text = json.dumps(results, indent=1, allow_nan=False) + "\n"
+    markdown = results_markdown(results)
+    picture = out / ".ablation.part.png"
+    plot_results(results, picture)
+    with atomic_file(out / "results.json") as fh:
+        fh.write(text.encode())
+    with atomic_file(out / "results.md") as fh:
+        fh.write(markdown.encode())
+    os.replace(picture, out / "ablation.png")
     return results
