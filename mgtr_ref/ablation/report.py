@@ -211,15 +211,15 @@ def _forest(ax, results: dict, key: str, title: str) -> None:
         if a:
             ax.plot(a["mean"], y, "|", color="k", ms=16, mew=2,
                     label="mean over seeds" if i == 0 else None)
-            ax.annotate(a.get("verdict", ""), (1.0, y), xycoords=("axes fraction", "data"),
-                        xytext=(4, 0), textcoords="offset points", va="center", fontsize=7.5)
         if key == "mAP/average" or key.startswith("mAP/"):
             kind = key.split("/")[1]
             ax.plot(paper[row][kind] - paper[previous][kind], y - 0.3, "D", color="#c44e52",
                     ms=6, label="paper's step" if i == 0 else None)
     ax.axvline(0, color="k", lw=0.8)
-    ax.set_yticks(range(len(steps)), [SHORT.get(r, r).replace("\n", " ")
-                                      for _, r in steps][::-1], fontsize=8)
+    labels = [SHORT.get(r, r).replace("\n", " ") + "\n" + ((primary(
+        results["differences"][r][key]) or {}).get("verdict") or "no agents of this kind")
+        .replace(": ", ":\n") for _, r in steps]
+    ax.set_yticks(range(len(steps)), labels[::-1], fontsize=7.5)
     ax.set_ylim(-0.7, len(steps) - 0.4)
     ax.set_xlabel(f"difference from the previous row ({key.split('/')[0]}, higher is better)",
                   fontsize=8)
@@ -236,13 +236,14 @@ def plot_results(results: dict, path) -> Path:
     import matplotlib.pyplot as plt
 
     seeds = len(results["protocol"]["seeds"])
-    fig, axes = plt.subplots(1, 2, figsize=(13.5, 4.0))
+    fig, axes = plt.subplots(1, 2, figsize=(13.5, 4.6))
     for ax, key, name in ((axes[0], "mAP/average", "average mAP"),
                           (axes[1], "mAP/pedestrian", "pedestrian mAP")):
         _forest(ax, results, key, f"{name}: each step, protocol {results['protocol']['name']}"
                 f" ({seeds} seed{'s' * (seeds > 1)}, {results['scenes']} test scenes)")
-    axes[0].legend(fontsize=7, loc="lower left", framealpha=0.9)
-    fig.tight_layout(rect=(0, 0, 0.93, 1), w_pad=9)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1), w_pad=3)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
