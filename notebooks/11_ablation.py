@@ -164,45 +164,128 @@ plt.show()
 # Two kinds of noise hide in one number per row:
 #
 # * **seed noise**: the same row trained again from another seed (other initial weights and
-#   batch order) scores differently. The standard deviation over seeds measures it; with one
-#   seed (the `quick` protocol) it is unknown, not zero.
+#   batch order) scores differently. With one seed (the `quick` protocol) it is unknown, not
+#   zero.
 # * **test-set noise**: another set of test scenes would score differently. The *scenario
 #   bootstrap* measures it: redraw the test scenes with replacement 1,000 times, pool the
-#   official metrics again each time, and read the 2.5 % and 97.5 % points of the difference
-#   between two rows. The draws are the *same* scenes for both rows (a paired comparison), so
-#   the scenes that are hard for both cancel out.
+#   official metrics again each time, and read the 2.5 % and 97.5 % points.
 #
-# A difference is a measured effect when its interval excludes 0 *and* it is larger than the
-# seeds' spread. The paper's steps (0.003-0.006 mAP) are the size to keep in mind:
+# A step (a row minus the previous one) is a **paired** comparison: both rows are trained from
+# the same seed on the same data in the same batch order, and scored on the same scenes. So
+# the evidence is the list of per-seed differences $d_s$, one per seed. Their mean $\bar d$
+# varies with the seeds *and* with the test scenes:
+#
+# $$\mathrm{Var}(\bar d) = \frac{\sigma^2_{\text{seed}}}{n} + C,$$
+#
+# where $\sigma^2_{\text{seed}}$ is the variance of the $d_s$ over the $n$ seeds and $C$ the
+# part of the scene noise that every seed shares (the same scenes score them all; the bootstrap
+# measures it as the covariance between two seeds' differences over the same draws). The
+# **seed-level interval** is $\bar d \pm t_\nu \sqrt{\mathrm{Var}(\bar d)}$
+# (`mgtr_ref.ablation.inference`). The **scene-only interval** redraws the scenes with the
+# seeds held fixed: it leaves $\sigma^2_{\text{seed}}$ out, so it says how sure we are about
+# *these three trained models*, not about the step. Here are both, for every step:
 
 # %%
-print(f"{'step':<32}{'mAP change':>12}{'95 % interval':>22}   {'paper':>7}")
+def fmt(ci, digits=4):
+    return "–" if ci is None else f"[{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]"
+
+
+print(f"{'step':<31}{'per-seed differences':<28}{'scene-only 95 %':<21}{'seed-level 95 %':<21}"
+      f"{'paper':>7}")
 for previous, row in zip(rows[:-1], rows[1:], strict=True):
     d = results["differences"][row]["mAP/average"]
-    low, high = d["ci95"]
+    per_seed = ", ".join(f"{x['value']:+.4f}" for x in d["per_seed"])
     paper = PAPER_TABLE_III[row]["average"] - PAPER_TABLE_III[previous]["average"]
-    verdict = "excludes 0" if low > 0 or high < 0 else "includes 0"
-    print(f"{ROW_TITLES[row]:<32}{d['mean']:>+12.4f}   [{low:+.4f}, {high:+.4f}]   "
-          f"{paper:>+7.4f}  {verdict}")
-if seeds > 1:
-    spread = max(mean_std(row, "mAP/average")[1] for row in rows)
-    print(f"largest std over {seeds} seeds of a row's mAP: {spread:.4f}")
-else:
-    print("one seed: the seed noise is not measured by this run")
+    print(f"{ROW_TITLES[row]:<31}{per_seed:<28}{fmt(d['scene_ci95']):<21}"
+          f"{fmt(d['seed_level']['ci95']):<21}{paper:>+7.4f}")
 
 # %% [markdown]
-# How wide is the test-set noise compared with the paper's steps? The width of each
-# difference's interval says how small an effect this many test scenes can resolve:
+# The map step is the lesson. Its scene-only interval excludes 0 by a wide margin, yet two of
+# its three seeds say +0.002 and one says +0.038: seed 2's *baseline* trained badly (0.192
+# average mAP against 0.24 for the others), and its step inherits that. Leave each seed out in
+# turn and the mean moves between +0.020 and +0.002:
 
 # %%
-widths = [np.subtract(*results["differences"][row]["mAP/average"]["ci95"][::-1])
-          for row in rows[1:]]
-steps = [PAPER_TABLE_III[b]["average"] - PAPER_TABLE_III[a]["average"]
-         for a, b in zip(rows[:-1], rows[1:], strict=True)]
-print(f"interval widths: {np.round(widths, 4).tolist()}; the paper's steps: "
-      f"{np.round(steps, 4).tolist()}")
-print("the test split resolves steps of the paper's size:", bool(max(widths) < min(steps)))
+for row in rows[1:]:
+    d = results["differences"][row]["mAP/average"]
+    loo = ", ".join(f"{v:+.4f}" for v in d["seed_level"]["leave_one_out"])
+    print(f"{ROW_TITLES[row]:<31} mean {d['mean']:+.4f}; without seed 0, 1, 2: {loo}")
 
+# %% [markdown]
+# ### Does an interval exclude 0, and could it have?
+# An interval excludes 0 once the effect is larger than its **half**-width (not its full
+# width). But an effect of one half-width is found only half of the time: the size a protocol
+# finds *with 80 % power* (two-sided 5 %) is its **minimum detectable effect**, MDE ≈ 2.8
+# standard errors (more with few seeds, from the $t$ distribution). A step is resolved when its
+# seed-level p-value, adjusted for the 15 tests of the family (three steps × five reported
+# columns, Holm's method), is below 0.05; a step smaller than the MDE is more likely missed
+# than found, so "not resolved" is not "no effect". With 3 seeds the exact sign-flip test
+# cannot go below $2/2^3 = 0.25$ whatever the differences are.
+
+# %%
+print(f"{'step':<31}{'half-width':>11}{'MDE':>9}{'paper':>9}{'p':>8}{'Holm p':>8}"
+      f"{'sign-flip p':>12}   verdict")
+for previous, row in zip(rows[:-1], rows[1:], strict=True):
+    a = results["differences"][row]["mAP/average"]["seed_level"]
+    paper = PAPER_TABLE_III[row]["average"] - PAPER_TABLE_III[previous]["average"]
+    half = (a["ci95"][1] - a["ci95"][0]) / 2
+    print(f"{ROW_TITLES[row]:<31}{half:>11.4f}{a['mde']:>9.4f}{paper:>+9.4f}{a['p']:>8.3f}"
+          f"{a['p_holm']:>8.3f}{a['p_sign_flip']:>12.3f}   {a['verdict']}")
+    print(f"{'':<31}could this protocol find the paper's step? {a['mde'] <= abs(paper)}")
+
+# %% [markdown]
+# The rule this notebook used to state was two-part: "the scene-only interval excludes 0 *and*
+# the difference is larger than the seeds' spread". Applied in code, it passes the LiDAR step
+# (−0.004: its scene-only interval excludes 0 and its mean exceeds the std of its three seeds).
+# It fails because it compares the mean with the spread of *one* seed's difference, not with
+# the noise of the mean (std/√n plus the shared scene part), on a std that 3 seeds measure only
+# roughly. The seed-level interval weighs both noises in one number:
+
+# %%
+for row in rows[1:]:
+    d = results["differences"][row]["mAP/average"]
+    low, high = d["scene_ci95"]
+    scene_only = low > 0 or high < 0
+    spread = float(np.std([x["value"] for x in d["per_seed"]], ddof=1))
+    low, high = d["seed_level"]["ci95"]
+    print(f"{ROW_TITLES[row]:<31} scene-only excludes 0: {scene_only!s:<6}"
+          f"|mean| > seeds' std: {abs(d['mean']) > spread!s:<6}"
+          f"seed-level excludes 0: {low > 0 or high < 0}")
+
+# %% [markdown]
+# **What the committed results say.** Every row beats constant velocity by far; none of the
+# three steps is resolved on average mAP. The map step's +0.014 rests on one badly trained
+# baseline seed (+0.002 without it); the paper's +0.0034 lies well inside its interval. The
+# LiDAR step is negative on all three seeds (−0.004 on average) and the search step is −0.001;
+# the paper's +0.0063 and +0.0055 lie *outside* their seed-level intervals, so on this model
+# and this town the paper's LiDAR and search gains are not reproduced, with the noise to say
+# so. That is not yet evidence against the paper: the town gives LiDAR little to explain, and
+# no positive control has shown that this setup finds a LiDAR effect where one is known to
+# exist. And the MDEs (0.013 and 0.011) are twice the paper's steps: this protocol would miss
+# a true step of the paper's size more often than not.
+#
+# How many seeds and test scenes would it take? The planner answers from the variance parts
+# `results.json` keeps (`mgtr-ref ablation plan --from book/results/laptop --effect 0.005`):
+# the fewest seeds whose MDE reaches the effect, for several test-set sizes, at the measured
+# variance and (in brackets) at a pessimistic one, since 3 seeds measure a variance only
+# roughly; and the hours on this machine:
+
+# %%
+from mgtr_ref.ablation.plan import plan
+
+for effect in (0.01, 0.005):
+    answer = plan(RESULTS / name, effect, scenes=(500, 2000))
+    print()
+
+# %% [markdown]
+# The training noise of the seeds, not the test scenes, is what costs: past 1,000 test scenes
+# more scenes barely help, and a step of the paper's size needs tens of seeds per row. The
+# map step's one bad seed dominates its own variance; the failed-run rule
+# (`mgtr_ref.ablation.failed_runs`, fixed before any test number is seen: unfinished runs, a
+# training loss that did not fall or ended more than 5 % above its row's median) is how a
+# protocol leaves such runs out without choosing by the answer. These runs were trained before
+# the rule, and their training logs were not kept, so it could not be applied to them.
+#
 # %% [markdown]
 # ## 5. Where LiDAR should matter
 # The paper's Fig. 3 shows the cases LiDAR is for: pedestrians on walkable ground the HD map
@@ -219,15 +302,23 @@ for subset, table in results["subsets"].items():
     for row in rows:
         print(f"   {ROW_TITLES[row]:<32} mAP {cell(row, 'mAP/average', table):<16} "
               f"minFDE {cell(row, 'minFDE/average', table, 3)}")
-    d = table["differences"]["multi_granular_lidar"]
-    print(f"   LiDAR step: mAP {d['mAP/average']['mean']:+.4f} "
-          f"[{d['mAP/average']['ci95'][0]:+.4f}, {d['mAP/average']['ci95'][1]:+.4f}], minFDE "
-          f"{d['minFDE/average']['mean']:+.3f} [{d['minFDE/average']['ci95'][0]:+.3f}, "
-          f"{d['minFDE/average']['ci95'][1]:+.3f}]")
+    for key, digits in (("mAP/average", 4), ("minFDE/average", 3)):
+        d = table["differences"]["multi_granular_lidar"][key]
+        a = d["seed_level"]
+        print(f"   LiDAR step, {key.split('/')[0]:<6}: {d['mean']:+.{digits}f}, seed-level "
+              f"{fmt(a['ci95'], digits)}, scene-only {fmt(d['scene_ci95'], digits)}, Holm p "
+              f"{a['p_holm']:.3f}: {a['verdict']}")
 
 # %% [markdown]
+# One effect is resolved in these results: on the 275 pedestrians beside unmapped walkable
+# ground, the LiDAR step lowers minFDE on every seed (by 0.062, 0.040 and 0.092 m), and its
+# seed-level interval excludes 0 after Holm's adjustment over that subset's 15 tests. It is
+# what the paper argues LiDAR is for; with 3 seeds the distribution-free sign-flip test cannot
+# confirm it (its floor is 0.25), and the same step's mAP there is not resolved.
+#
 # `results.md` beside `results.json` has every table: soft mAP, minADE, minFDE and miss rate
-# per row, all differences with their intervals, and the subsets.
+# per row, every step of every reported column with its seed-level inference, the scene-only
+# intervals, and the subsets.
 #
 # ## 6. The same code path, in seconds
 # The cell below runs the runner itself on the 16 sample-town scenes: two rows, one seed, the
@@ -267,18 +358,23 @@ print("same results:", again["rows"] == small["rows"])
 # %% [markdown]
 # ## Summary
 # * Table III is four cumulative configs of one model at equal token budgets; `mgtr-ref
-#   ablation` trains each with several seeds, scores held-out towns, and reports mean ± std
-#   over seeds and paired bootstrap intervals of every step.
-# * What our run shows, and where it departs from the paper, is in Sec. 3-5 above and in
-#   `book/results/*/results.md`: read the intervals before the means.
-# * The paper reports one run per row; its steps of 0.003-0.006 mAP are below what one run can
-#   separate from seed noise on a test split of our size.
+#   ablation` trains each with several seeds, scores held-out towns, and reports every step
+#   as a paired comparison over seeds: the per-seed differences, a seed-level 95 % interval
+#   (training noise and test-scene noise together), p-values adjusted over the family, the
+#   minimum detectable effect and a verdict.
+# * The scene-only interval holds the seeds fixed: it is kept, labelled, and never a verdict.
+# * On the committed `laptop` results (3 seeds, 500 test scenes) no step is resolved; their
+#   MDEs (0.011-0.066 average mAP) are larger than the paper's steps (0.003-0.006), which need
+#   tens of seeds per row (the planner, Sec. 4).
+# * The paper reports one run per row; its steps are below what one run can separate from seed
+#   noise on a test split of our size.
 #
 # **Exercises.**
-# 1. From `results["differences"]`, which step has the widest interval, and why might the
-#    LiDAR step be noisier than the map step? (Hint: how many test agents have LiDAR-only
-#    context?)
-# 2. Run the `quick` protocol with `--seeds 1` into the same folder as seed 0's runs: how much
-#    does each row's mAP move between the two seeds, compared with the steps between rows?
+# 1. From `results["differences"]`, which step has the widest seed-level interval, and which
+#    seed makes it so? Compare its `leave_one_out` means with its per-seed differences, and
+#    say what a failed-run rule would have had to see in training to leave that seed out.
+# 2. Run the `quick` protocol with `--seeds 1` into the same folder as seed 0's runs, then
+#    `mgtr-ref ablation report --from` that folder: what is the MDE of each step with two seeds,
+#    and how does `mgtr-ref ablation plan --from` it compare with the plan above?
 # 3. The bootstrap redraws scenes, not agents. Why is that the right unit when a scene's agents
 #    share a map and a traffic situation?
