@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -178,7 +180,7 @@ print("decoder layers:", len(dec.logits), "| last layer's logits (B, K):",
 # **NMS and the predictions** (notebook 9): the most probable, mutually distant 6 of the $K$
 # trajectories, moved back to the world frame.
 
-# %%
+# %% tags=["nbval-ignore-output"]
 predictions = model.predict(batch)
 print("trajectories (B, 6, T, 2):", predictions.trajectory.shape, "| scores (B, 6):",
       predictions.score.shape)
@@ -221,7 +223,7 @@ print(inspect.getsource(MGTR.forward))
 #
 # ## `mgtr_loss`, line by line
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from mgtr_ref.model.losses import mgtr_loss
 
 print(inspect.getsource(mgtr_loss))

@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -193,7 +195,7 @@ plt.show()
 # the anchored heads start every mode on a straight run to its goal, and training only learns
 # the residual, here the bend of the left turn. Which mode is right is the classifier's job:
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from mgtr_ref.model.losses import assign_modes
 
 goal_set = model.decoder.goals_for(batch.agent_types[:, 0])

@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -158,7 +160,7 @@ print("picked candidates:", picks.tolist())
 # while 6 of these 12 agents ended 27-34 m from their true endpoint), so we score the fit
 # with the Waymo metrics of notebook 10, on the same 12 agents.
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from mgtr_ref.model.mgtr import tiny
 from mgtr_ref.training import predict_scenarios, read_all, train
 
@@ -174,7 +176,7 @@ ax.set_ylabel("training loss")
 ax.set_title("tiny preset on the 12 agents of the sample scenes")
 plt.show()
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.scenario import ObjectType
 
@@ -187,7 +189,7 @@ print(result.table())
 # **Check, per agent:** the distance from the true 8 s position to the nearest of the 6
 # predicted endpoints (minFDE at 8 s), and the path length.
 
-# %%
+# %% tags=["nbval-ignore-output"]
 by_id = {s.scenario_id: s for s in scenes}
 fde = []
 for r in range(len(pred)):

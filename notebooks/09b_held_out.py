@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -55,7 +57,7 @@ print(f"train: {len(train_scenes)} scenes, {agents(train_scenes)} agents to pred
 # The `small` preset (the model of the Table III protocols) for 40 epochs on the training
 # scenes: about a minute on 2 cores.
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from dataclasses import replace
 
 from mgtr_ref.model.mgtr import small
@@ -75,7 +77,7 @@ print(f"{len(losses)} epochs; training loss {losses[0]:.0f} -> {losses[-1]:.0f}"
 # The same model, the same metrics (averaged over object types and the 3, 5 and 8 s horizons);
 # constant velocity needs no training, so its two numbers only say how hard each part is.
 
-# %%
+# %% tags=["nbval-ignore-output"]
 from mgtr_ref.baselines import constant_velocity
 from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.training import load_checkpoint, predict_scenarios

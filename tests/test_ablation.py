@@ -181,6 +181,12 @@ def test_ablation_runs_scores_and_writes_results(ablation_run):
     assert diff["mean"] == pytest.approx(on_disk["rows"]["multi_granular_map"]["mAP/average"]
                                          ["mean"] - first["mean"])
     assert set(on_disk["subsets"]) == {"pedestrian_unmapped", "vehicle_construction"}
+    # The failed-run rule read each run's training log, kept so a summary can be restated.
+    assert on_disk["failed_run_rule"]["applied"] and on_disk["failed_run_rule"]["failed"] == []
+    assert on_disk["training"]["baseline-seed0"]["epochs"] == 1
+    assert np.isfinite(on_disk["training"]["baseline-seed0"]["last_loss"])
+    assert diff["variance"]["source"] == "bootstrap draws" and diff["variance"]["scenes"] == 3
+    assert diff["seed_level"]["verdict"] == "not resolved: one seed gives no seed-level test"
     assert "constant velocity" in (out / "results.md").read_text()
     assert (out / "ablation.png").stat().st_size > 10_000
     assert any("[1/2] baseline, seed 0: training" in line for line in said)

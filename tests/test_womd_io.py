@@ -17,10 +17,35 @@ from mgtr_ref.scenario import (Crosswalk, LaneCenter, RoadEdge, RoadLine, SpeedB
                                scenarios_equal)
 
 
+def _close(a, b, path="scene") -> list[str]:
+    """The fields where two scenarios differ beyond 1e-9 (floats) or at all (the rest)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(a):
+        return [d for f in dataclasses.fields(a)
+                for d in _close(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")]
+    if isinstance(a, np.ndarray):
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return [path]
+        same = np.allclose(a, b, rtol=0, atol=1e-9, equal_nan=True) if a.dtype.kind == "f" \
+            else np.array_equal(a, b)
+        return [] if same else [path]
+    if isinstance(a, (list, tuple)):
+        if len(a) != len(b):
+            return [path]
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True))
+                for d in _close(x, y, f"{path}[{i}]")]
+    return [] if a == b else [path]
+
+
 def test_sample_file_is_what_the_builder_makes():
+    """The shipped file holds the builder's scenes. Within 1e-9 m, not bit for bit: the builder
+    draws its curves with NumPy's sin and cos, whose last bit depends on the CPU's SIMD path
+    (the file, made on an AVX-512 Intel CPU, differs by up to 4e-14 from an AVX2 AMD one)."""
     scenes = read_scenarios(SAMPLE_FILE)
     assert [s.scenario_id for s in scenes] == ["handmade_0000", "handmade_0001", "handmade_0002"]
-    assert scenarios_equal(scenes[0], make_intersection_scene(0))
+    assert _close(scenes[0], make_intersection_scene(0)) == []
+    assert _close(scenes[0], make_intersection_scene(1)) != []      # the comparison can fail
 
 
 def test_write_then_read_is_bit_exact(tmp_path, sample_scene):

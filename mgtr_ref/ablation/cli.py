@@ -49,6 +49,15 @@ def _ablation(args) -> None:
         m, f = results["rows"][row]["mAP/average"], results["rows"][row]["minFDE/average"]
         print(f"{results['titles'][row]:<34}{m['mean']:>9.4f} ± {m['std']:.3f}"
               f"{f['mean']:>9.3f} ± {f['std']:.2f}")
+    from mgtr_ref.ablation.steps import primary
+
+    print("each step, average mAP (seed-level 95 % interval; results.md has every column):")
+    for row in rows[1:]:
+        a = primary(results["differences"][row]["mAP/average"])
+        ci = a["ci95"]
+        interval = f"[{ci[0]:+.4f}, {ci[1]:+.4f}]" if ci else "(one seed: no interval)"
+        print(f"  {results['titles'][row]:<32}{a['mean']:>+9.4f} {interval:<24}"
+              f"{a.get('verdict', '')}")
 
 
 def _report_or_plan(args) -> None:
