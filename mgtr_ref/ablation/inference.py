@@ -93,9 +93,9 @@ def variance_parts(per_seed, draws, scenes: int) -> VarianceParts:
     """The parts from the per-seed differences ``per_seed`` (n,) on ``scenes`` test scenes and
     their scenario-bootstrap draws ``draws`` (D, n) (draws with a non-finite value, a type that
     vanished from the draw, left out)."""
-    d = np.asarray(per_seed, np.float64)
-    draws = np.asarray(draws, np.float64).reshape(-1, len(d))
-    draws = draws[np.isfinite(draws).all(1)]
+    d = np.asarray(per_seed, np.float64)                                 # (n,)
+    draws = np.asarray(draws, np.float64).reshape(-1, len(d))            # (D, n)
+    draws = draws[np.isfinite(draws).all(1)]                             # (D', n) finite
     if len(draws) < 2:
         raise ValueError("variance_parts: fewer than 2 finite bootstrap draws")
     cov = np.atleast_2d(np.cov(draws, rowvar=False, ddof=1))            # (n, n)
@@ -177,7 +177,7 @@ def sign_flip_p(per_seed) -> float:
         bits = (np.arange(2 ** n)[:, None] >> np.arange(n)) & 1          # (2^n, n)
         sums = np.abs((1 - 2 * bits) @ d)
         return float(np.mean(sums >= observed - 1e-12 * max(observed, 1e-300)))
-    signs = np.random.default_rng(0).choice([-1.0, 1.0], size=(2 ** EXACT_SIGN_FLIPS, n))
+    signs = np.random.default_rng(0).choice([-1.0, 1.0], size=(2 ** EXACT_SIGN_FLIPS, n))  # (S, n)
     sums = np.abs(signs @ d)
     return float((1 + np.sum(sums >= observed - 1e-12 * observed)) / (1 + len(sums)))
 

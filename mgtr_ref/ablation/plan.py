@@ -18,7 +18,6 @@ Deviations from the paper: none (planning).
 """
 from __future__ import annotations
 
-import json
 import statistics
 from dataclasses import replace
 from pathlib import Path
@@ -65,14 +64,10 @@ def pooled(parts: dict) -> VarianceParts:
 def timings(folder: Path, rows: int, seeds: int, scenes: int) -> dict:
     """Seconds per training run, per (run, test scene) of scoring and per simulated test scene,
     from ``folder/timings.jsonl`` (missing parts 0; no file: every part 0)."""
-    path = Path(folder) / "timings.jsonl"
+    from mgtr_ref.ablation.runner import timing_records
+
     train, score, simulate = [], 0.0, 0.0
-    for line in path.read_text().splitlines() if path.exists() else []:
-        try:
-            record = json.loads(line)
-            step, seconds = str(record["step"]), float(record["seconds"])
-        except (ValueError, KeyError, TypeError):
-            continue
+    for step, seconds, _ in timing_records(folder):
         if step.startswith("train "):
             train.append(seconds)
         elif step.startswith("score "):

@@ -211,7 +211,7 @@ def _forest(ax, results: dict, key: str, title: str) -> None:
         if a:
             ax.plot(a["mean"], y, "|", color="k", ms=16, mew=2,
                     label="mean over seeds" if i == 0 else None)
-        if key == "mAP/average" or key.startswith("mAP/"):
+        if key.startswith("mAP/"):
             kind = key.split("/")[1]
             ax.plot(paper[row][kind] - paper[previous][kind], y - 0.3, "D", color="#c44e52",
                     ms=6, label="paper's step" if i == 0 else None)

@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 from mgtr_ref.ablation.failed_runs import RULE, failed_runs, kept_seeds, training_summary
-from mgtr_ref.ablation.inference import variance_parts
 from mgtr_ref.ablation.protocol import PAPER_TABLE_III, ROW_TITLES, Protocol
 from mgtr_ref.ablation.steps import HIGHER_IS_BETTER, analyse, judge
 from mgtr_ref.ablation.subsets import SUBSETS, restrict, subset_tracks
@@ -100,13 +99,11 @@ def _table(evaluated: dict, rows, seeds, draws, failed: dict | None = None) -> d
                       for s in seeds]
             paired = np.stack([boot[(row, s)][k] - boot[(previous, s)][k] for s in seeds],
                               axis=1)                                      # (D, n)
-            diffs[k] = {"mean": float(np.mean(values)), "scene_ci95": _interval(
-                            paired.mean(axis=1)),
-                        "per_seed": [{"seed": s, "value": v, "scene_ci95": _interval(
-                            paired[:, i])} for i, (s, v) in enumerate(zip(seeds, values,
-                                                                          strict=True))],
-                        **analyse(values, lambda idx, p=paired, v=values: variance_parts(
-                            np.asarray(v)[idx], p[:, idx], scenes), seeds, kept)}
+            per_seed = [{"seed": s, "value": v, "scene_ci95": _interval(paired[:, i])}
+                        for i, (s, v) in enumerate(zip(seeds, values, strict=True))]
+            diffs[k] = {"mean": float(np.mean(values)),
+                        "scene_ci95": _interval(paired.mean(axis=1)), "per_seed": per_seed,
+                        **analyse(values, paired, seeds, scenes, kept)}
         out["differences"][row] = diffs
     judge(out, rows)
     return out

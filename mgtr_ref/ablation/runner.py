@@ -51,19 +51,26 @@ def record_timing(out: Path, step: str, seconds: float) -> None:
                              "git_commit": git_commit()}) + "\n")
 
 
-def read_timings(out: Path) -> tuple[float, list[str]]:
-    """Seconds of every step recorded in ``out/timings.jsonl`` and the git commits that did
-    them (a torn last line skipped)."""
-    path, total, commits = Path(out) / "timings.jsonl", 0.0, []
+def timing_records(out: Path) -> list[tuple[str, float, str | None]]:
+    """(step, seconds, git commit) of every step recorded in ``out/timings.jsonl``, in order
+    (a torn or malformed line skipped; no file: none)."""
+    path, records = Path(out) / "timings.jsonl", []
     for line in path.read_text().splitlines() if path.exists() else []:
         try:
             record = json.loads(line)
-            total += float(record["seconds"])
-        except (ValueError, KeyError, TypeError):
+            records.append((str(record["step"]), float(record["seconds"]),
+                            record.get("git_commit")))
+        except (ValueError, KeyError, TypeError, AttributeError):
             continue
-        if record.get("git_commit") and record["git_commit"] not in commits:
-            commits.append(record["git_commit"])
-    return total, commits
+    return records
+
+
+def read_timings(out: Path) -> tuple[float, list[str]]:
+    """Seconds of every step recorded in ``out/timings.jsonl`` and the git commits that did
+    them."""
+    records = timing_records(out)
+    commits = list(dict.fromkeys(commit for _, _, commit in records if commit))
+    return sum(seconds for _, seconds, _ in records), commits
 
 
 def run_name(row: str, seed: int) -> str:

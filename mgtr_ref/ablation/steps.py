@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mgtr_ref.ablation.inference import holm, seed_level, verdict
+from mgtr_ref.ablation.inference import holm, seed_level, variance_parts, verdict
 
 FAMILY = ("mAP/average", "mAP/pedestrian", "SoftmAP/average", "minFDE/average",
           "MissRate/average")
@@ -33,23 +33,22 @@ HIGHER_IS_BETTER = {"mAP": True, "SoftmAP": True, "minADE": False, "minFDE": Fal
                     "MissRate": False}
 
 
-def analyse(values, parts_of, seeds, kept=None) -> dict:
+def analyse(values, draws, seeds, scenes: int, kept=None) -> dict:
     """``variance`` and ``seed_level`` of the per-seed differences ``values`` (one per seed of
-    ``seeds``), and with ``kept`` (a list of seeds) ``after_rule`` as well. ``parts_of(idx)``
-    gives the variance parts of the seeds at positions ``idx``. Non-finite values (a type
+    ``seeds``) on ``scenes`` test scenes, from their scenario-bootstrap draws ``draws``
+    (D, n); with ``kept`` (a list of seeds) ``after_rule`` as well. Non-finite values (a type
     without agents) give ``None``."""
-    values = np.asarray(values, np.float64)
+    values = np.asarray(values, np.float64)                              # (n,)
     if not np.isfinite(values).all():
         empty = {"variance": None, "seed_level": None}
         return {**empty, **({"after_rule": {"seeds": kept, **empty}} if kept is not None
                             else {})}
-    every = np.arange(len(seeds))
-    parts = parts_of(every)
+    parts = variance_parts(values, draws, scenes)
     out = {"variance": parts.as_dict(), "seed_level": seed_level(values, parts)}
     if kept is not None:
         idx = np.array([i for i, s in enumerate(seeds) if s in kept], np.int64)
         if len(idx):
-            part = parts_of(idx)
+            part = variance_parts(values[idx], draws[:, idx], scenes)       # (D, n') draws
             out["after_rule"] = {"seeds": list(kept), "variance": part.as_dict(),
                                  "seed_level": seed_level(values[idx], part)}
         else:
