@@ -17,7 +17,8 @@ from pathlib import Path
 import torch
 
 from mgtr_ref.inputs import config as input_config
-from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.inputs.sample_cache import SampleCache
 from mgtr_ref.io import read_scenarios
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -131,11 +131,12 @@ def _train(args) -> None:
                          f"to continue that run or --overwrite to start it again")
     args.data = _data_files(args.data)
     args.val = _data_files(args.val, "--val") if args.val else None
+    args.test = _data_files(args.test, "--test") if args.test else None
     for name in RUN_FILES:
         refuse_overwriting_inputs({"--out": out / name},
                                   {"--data": args.data, "--val": args.val,
-                                   "--goals": args.goals})
-    configure_threads()
+                                   "--test": args.test, "--goals": args.goals})
+    configure_threads(args.threads)
     goals = load_goals(args.goals) if args.goals else None
     wanted = _config(args).decoder.num_goals
     if goals is not None and goals.shape[1] != wanted:
@@ -145,12 +146,13 @@ def _train(args) -> None:
                   epochs=args.epochs, precision=args.precision, val_files=args.val,
                   val_scenes=args.val_scenes, resume=args.resume,
                   checkpoint_every=args.checkpoint_every, cache_dir=args.cache,
-                  workers=args.workers, scenes=args.scenes)
+                  workers=args.workers, scenes=args.scenes, test_files=args.test,
+                  test_scenes=args.test_scenes)
     last = model.history[-1]
     best = f"; best.pt: val mAP {max(h['val_mAP'] for h in model.history):.4f}" \
         if "val_mAP" in last else ""
     if os.environ.get("RANK", "0") == "0":   # under torchrun: the writing process only
-            print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
+        print(f"trained {last['epoch']} epoch(s): loss {last['loss']:.2f}, "
               f"{last['samples_per_s']:.1f} samples/s; wrote {out / 'last.pt'}{best}")
 
 
@@ -218,7 +220,7 @@ def _demo(args) -> None:
 def _preprocess(args) -> None:
     import time
 
-    from mgtr_ref.inputs.sample import SampleCache
+    from mgtr_ref.inputs.sample_cache import SampleCache
     from mgtr_ref.model.mgtr import ABLATION_ROWS
     from mgtr_ref.training import prepare
 
@@ -302,6 +304,13 @@ def add_commands(sub) -> None:
             p.add_argument("--workers", type=nonnegative_int, default=0,
                            help="worker processes for preprocessing and the DataLoader "
                            "(default 0: in the main one)")
+            p.add_argument("--threads", type=positive_int, help="torch threads (default: the "
+                           "available cores, shared among torchrun's processes)")
+            p.add_argument("--test", nargs="+", help="after training, score last.pt on these "
+                           "scenarios with the official metrics: RUN_DIR/test_metrics.json "
+                           "and test_predictions.npz (" + DATA_HELP + ")")
+            p.add_argument("--test-scenes", type=positive_int,
+                           help="score the first N test scenes only")
     pred = sub.add_parser("predict", help="predict 6 trajectories per agent to predict")
     pred.add_argument("--checkpoint", required=True,
                       help="a train checkpoint, or 'pretrained' (the shipped model)")

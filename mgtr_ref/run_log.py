@@ -10,9 +10,10 @@ that ``tensorboard --logdir RUN_DIR`` shows the run as the field's tools (MTR, U
 * ``val/<metric>`` (the averages: minADE, minFDE, MissRate, OverlapRate, mAP, SoftmAP) and
   ``val/<metric>/<TYPE>_<horizon>`` (per type and horizon), at the step of each epoch.
 
-A resumed run purges the events written after its checkpoint (TensorBoard's ``purge_step``),
-as it truncates ``metrics.jsonl``. ``read_metrics`` reads ``metrics.jsonl`` back and
-``plot_run`` draws the loss and validation curves (``mgtr-ref plot-run``).
+``append_record`` adds one record to ``metrics.jsonl``; a resumed run drops the records
+written after its checkpoint (``truncate_after``) and purges those events (TensorBoard's
+``purge_step``). ``read_metrics`` reads ``metrics.jsonl`` back and ``plot_run`` draws the loss
+and validation curves (``mgtr-ref plot-run``).
 
 Deviations from the paper: none (not part of the paper).
 """
@@ -22,7 +23,10 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.ticker import MaxNLocator
+
+from mgtr_ref.utils import atomic_file
 
 CURVE_METRICS = ("mAP", "SoftmAP")           # drawn on the validation panel
 RECORD_KEYS = ("kind", "epoch", "step", "lr", "loss", "samples_per_s")  # of every record
@@ -55,6 +59,38 @@ class TensorBoardLog:
 
     def close(self) -> None:
         self.writer.close()
+
+
+def append_record(run_dir: Path, record: dict) -> None:
+    """One record, a JSON line, to ``run_dir/metrics.jsonl`` (NumPy numbers as plain ones;
+    NaN and infinity refused)."""
+    with open(Path(run_dir) / "metrics.jsonl", "a") as fh:
+        fh.write(json.dumps(record, allow_nan=False, default=_json_number) + "\n")
+
+
+def truncate_after(run_dir: Path, step: int) -> None:
+    """Drop the records of ``metrics.jsonl`` written after ``step`` (a run killed between its
+    checkpoint and its next record) and a line torn by a kill; atomically."""
+    log = Path(run_dir) / "metrics.jsonl"
+    if not log.exists():
+        return
+    kept = [line for line in log.read_text().splitlines()
+            if _parsed_step(line) is not None and _parsed_step(line) <= step]
+    with atomic_file(log) as fh:
+        fh.write("".join(f"{line}\n" for line in kept).encode())
+
+
+def _parsed_step(line: str) -> int | None:
+    try:
+        return int(json.loads(line)["step"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _json_number(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
 
 
 def read_metrics(run_dir) -> list[dict]:

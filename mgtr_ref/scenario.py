@@ -113,6 +113,11 @@ class LidarClass(IntEnum):
 
 # Columns of ``Tracks.states``, in this order (the ``ObjectState`` fields except ``valid``).
 STATE_FIELDS = ("x", "y", "z", "length", "width", "height", "heading", "vx", "vy")
+# The same columns by name, for indexing: ``states[..., STATE_XY]``, ``[..., STATE_HEADING]``.
+STATE_XY, STATE_XYZ, STATE_SIZE = slice(0, 2), slice(0, 3), slice(3, 6)
+STATE_HEADING, STATE_VELOCITY = 6, slice(7, 9)
+assert [STATE_FIELDS[i] for i in (*range(9)[STATE_XYZ], *range(9)[STATE_SIZE], STATE_HEADING,
+                                  *range(9)[STATE_VELOCITY])] == list(STATE_FIELDS)
 
 
 @dataclass(eq=False)

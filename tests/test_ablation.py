@@ -8,6 +8,7 @@ from unittest import mock
 
 import numpy as np
 import pytest
+import torch
 
 from mgtr_ref.metrics import check_inputs, compute_motion_metrics
 from mgtr_ref.metrics.bootstrap import check_paired, interval, scenario_draws
@@ -223,6 +224,37 @@ def test_ablation_resumes_without_retraining(ablation_run):
                      say=said.append)
 
 
+def test_runs_side_by_side_give_the_weights_and_scores_of_runs_one_by_one(ablation_run,
+                                                                          tmp_path):
+    """The fixture trained its two runs side by side on this machine's cores (``auto``, one
+    thread each where there are two or more cores); one at a time with every core gives the
+    same weights, bit for bit, and the same test metrics and summary."""
+    from mgtr_ref.ablation.runner import run_ablation, side_by_side
+    from mgtr_ref.runtime import available_cores
+
+    protocol, rows, data, out, results, said = ablation_run
+    assert side_by_side("auto", "cpu", 1, 2) == min(2, available_cores())
+    assert side_by_side("auto", "cuda", 1, 4) == 1 and side_by_side("auto", "cpu", 2, 4) == 1
+    assert side_by_side(3, "cpu", 1, 2) == 2                       # never more than the runs
+    if available_cores() > 1:
+        assert any("2 side by side with" in line for line in said)
+    serial = tmp_path / "serial"
+    again = run_ablation(protocol, serial, data=data, rows=rows, workers=0, say=lambda _: None,
+                         command="mgtr-ref ablation (test)", progress=False, parallel=1)
+    for row in rows:
+        a, b = (torch.load(folder / "runs" / f"{row}-seed0" / "last.pt", weights_only=True)
+                ["state_dict"] for folder in (out, serial))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), row
+        assert ((out / "runs" / f"{row}-seed0" / "test_metrics.json").read_text()
+                == (serial / "runs" / f"{row}-seed0" / "test_metrics.json").read_text())
+    assert again["rows"] == results["rows"]
+    timings = [json.loads(line) for line in (out / "timings.jsonl").read_text().splitlines()]
+    trained = [t for t in timings if t["step"].startswith("train ")]
+    assert len(trained) == 2 and all(t["parallel"] == side_by_side("auto", "cpu", 1, 2)
+                                     for t in trained)
+    assert any(t["step"] == "elapsed" for t in timings)
+
+
 def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
     from mgtr_ref.ablation.protocol import PROTOCOLS
     from mgtr_ref.ablation.runner import _train_command
@@ -240,6 +272,13 @@ def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
     assert two[1:6] == ["-m", "torch.distributed.run", "--nproc_per_node=2", "-m",
                         "mgtr_ref.cli"]
     assert two[two.index("--device") + 1] == "cuda" and two[-1] == "--resume"
+    assert "--test" not in one and "--threads" not in one
+    scored = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
+                            tmp_path / "cache", "cpu", 1, "", [tmp_path / "test"], threads=1)
+    at = scored.index("--test")
+    assert scored[at + 1: at + 4] == [str(tmp_path / "test"), "--test-scenes",
+                                      str(quick.test_scenes)]
+    assert scored[scored.index("--threads") + 1] == "1"
 
 
 def test_ablation_refuses_data_without_splits(tmp_path):
@@ -250,3 +289,17 @@ def test_ablation_refuses_data_without_splits(tmp_path):
     shutil.copy(TOWN, tmp_path / "data" / "train.tfrecord-00000-of-00001")
     with pytest.raises(ValueError, match="no test.tfrecord-\\* shards"):
         run_ablation(PROTOCOLS["quick"], tmp_path / "out", data=tmp_path / "data")
+
+
+def test_a_folder_of_an_earlier_runner_is_not_mixed_with_new_runs(tmp_path):
+    """A folder whose protocol.json predates a fixed field (the thread count) is refused:
+    its runs had another thread count, so new seeds would not be comparable."""
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.ablation.runner import check_protocol
+
+    quick = PROTOCOLS["quick"]
+    old = {k: v for k, v in quick.fixed().items() if k != "threads"}
+    (tmp_path / "protocol.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="earlier version of the runner, which did not fix "
+                                         "threads"):
+        check_protocol(tmp_path, quick)

@@ -389,7 +389,7 @@ def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):
         if path.parent.name == "tensorboard":   # append-only, as metrics.jsonl: still readable
             assert path.name.startswith("events.out.tfevents."), path
         else:
-            assert path.suffix in (".pt", ".npz", ".jsonl"), path
+            assert path.suffix in (".pt", ".npz", ".zip", ".json", ".jsonl"), path
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(run_dir / "tensorboard"))

@@ -54,3 +54,46 @@ def test_doc_part_finds_paragraphs_by_their_words():
     assert "====" in part                                   # the feature table comes with it
     with pytest.raises(ValueError, match="begins with 'No such'"):
         doc_part(map_polylines, "No such")
+
+
+def _imports_of(path: Path, modules: set[str], package: str) -> set[str]:
+    """The package's modules that ``path`` imports, at the top or inside a function: ``from
+    pkg import sub`` names the submodule ``pkg.sub``, ``from pkg.mod import name`` names
+    ``pkg.mod``."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(package):
+            subs = {f"{node.module}.{a.name}" for a in node.names} & modules
+            found |= subs or ({node.module} & modules)
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names} & modules
+    return found
+
+
+def test_no_two_modules_import_each_other():
+    """The import graph of ``mgtr_ref`` has no circle, lazy imports included, so every module
+    can be read without first reading the ones that use it (issue 29: training and
+    pretrained, the ablation runner and its results imported each other)."""
+    files = {}
+    for path in (ROOT / "mgtr_ref").rglob("*.py"):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {m: _imports_of(p, set(files), "mgtr_ref") - {m} for m, p in files.items()}
+    for m in graph:                                 # a package's __init__ re-exports only
+        graph[m] -= {p for p in graph if m.startswith(p + ".")}
+    state: dict[str, int] = {}                      # 1: on the path, 2: done
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for n in sorted(graph[m]):
+            assert state.get(n) != 1, "import circle: " + " -> ".join([*path, m, n])
+            if n not in state:
+                visit(n, [*path, m])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    assert {"mgtr_ref.training.loop", "mgtr_ref.ablation.runner"} <= set(graph)

@@ -12,7 +12,8 @@ from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.inputs.lidar_voxels import lidar_voxels, pool
 from mgtr_ref.inputs.map_polylines import map_polylines, resample
-from mgtr_ref.inputs.sample import SampleCache, collate, scene_samples
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.inputs.sample_cache import SampleCache
 from mgtr_ref.scenario import LaneCenter, LidarSweep, Scenario
 
 
@@ -160,7 +161,7 @@ def test_cache_returns_the_same_samples(sample_scene, tmp_path):
     cache = SampleCache(tmp_path, cfg)
     first = cache.samples(sample_scene)
     again = SampleCache(tmp_path, cfg).samples(sample_scene)
-    assert len(list(cache.directory.glob("*.npz"))) == 1
+    assert len(list(cache.directory.glob("*.zip"))) == 1
     for a, b in zip(first, again, strict=True):
         for name in ("agent_features", "map_points", "lidar_features", "track_id"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
@@ -241,9 +242,9 @@ def test_cache_is_keyed_by_content_and_survives_a_corrupt_entry(sample_scene, tm
     target = other.tracks_to_predict[0].track_index
     other.tracks.states[target, :, 0] += 5.0                            # same id, moved
     a, b = cache.samples(sample_scene), cache.samples(other)
-    assert len(list(cache.directory.glob("*.npz"))) == 2
+    assert len(list(cache.directory.glob("*.zip"))) == 2
     assert not np.array_equal(a[0].map_positions, b[0].map_positions)
-    entry = cache._path(sample_scene)
+    entry = cache.path(sample_scene)
     entry.write_bytes(entry.read_bytes()[:100])                          # torn by hand
     with pytest.warns(UserWarning, match="unreadable"):
         again = cache.samples(sample_scene)

@@ -165,10 +165,10 @@ def test_real_argoverse_sweep_runs_through_the_extractor():
 
 def test_lidar_tokens_carry_the_extractors_classes_and_the_cache_knows_its_weights(
         tmp_path, scenes, monkeypatch):
-    from mgtr_ref.inputs import sample as sample_module
+    from mgtr_ref.inputs import sample_cache as cache_module
     from mgtr_ref.inputs.config import paper
     from mgtr_ref.inputs.lidar_voxels import lidar_voxels
-    from mgtr_ref.inputs.sample import SampleCache
+    from mgtr_ref.inputs.sample_cache import SampleCache
 
     tokens = lidar_voxels(scenes[0].lidar, paper())
     assert tokens.features.shape[1] == 57
@@ -179,7 +179,7 @@ def test_lidar_tokens_carry_the_extractors_classes_and_the_cache_knows_its_weigh
     true = np.bincount(scenes[0].lidar.labels, minlength=23)[1:].argmax()
     assert np.bincount(fine.argmax(1), minlength=22).argmax() == true
     before = SampleCache(tmp_path, paper()).directory
-    monkeypatch.setattr(sample_module, "weights_id", lambda: "other-weights")
+    monkeypatch.setattr(cache_module, "weights_id", lambda: "other-weights")
     assert SampleCache(tmp_path, paper()).directory != before           # new weights, new cache
 
 

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from mgtr_ref.cli import main
-from mgtr_ref.inputs.sample import SampleCache, scene_samples
+from mgtr_ref.inputs.sample import scene_samples
+from mgtr_ref.inputs.sample_cache import SampleCache
 from mgtr_ref.model.mgtr import ABLATION_ROWS, ablation, tiny
 from mgtr_ref.training import (SampleDataset, _Run, epoch_batches, load_checkpoint, prepare,
                                read_all, train)
@@ -268,7 +269,7 @@ def test_one_pass_fills_every_row_as_separate_passes_do(tmp_path):
     first = prepare([SAMPLES], caches[0], also=caches[1:], workers=2)[0]
     assert [p.split("/")[-1] for p, _ in first] == [p.split("/")[-1] for p, _ in alone[0]]
     for cache, entries in zip(caches, alone, strict=True):
-        assert len(list(cache.directory.glob("*.npz"))) == len(entries)
+        assert len(list(cache.directory.glob("*.zip"))) == len(entries)
         together = [(str(cache.directory / Path(p).name), n) for p, n in entries]
         for x, y in zip(_samples_of(entries), _samples_of(together), strict=True):
             for name, value in vars(x).items():
@@ -283,11 +284,11 @@ def test_preprocess_fills_the_cache_train_then_reads(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "3 scene(s), 12 sample(s) per input config" in out
     assert "baseline: " in out and "motion_aware_search: " in out
-    files = sorted(cache.rglob("*.npz"))
+    files = sorted(cache.rglob("*.zip"))
     assert len(files) == 6                                  # two rows, two input configs
     stamps = [f.stat().st_mtime_ns for f in files]
     assert main(["train", "--preset", "tiny", "--ablation", "motion_aware_search", "--data",
                  SAMPLES, "--cache", str(cache), "--out", str(tmp_path / "run"),
                  "--epochs", "1"]) == 0
-    assert sorted(cache.rglob("*.npz")) == files              # every entry was a hit
+    assert sorted(cache.rglob("*.zip")) == files              # every entry was a hit
     assert [f.stat().st_mtime_ns for f in files] == stamps

@@ -1,14 +1,17 @@
 """``mgtr-ref ablation``: the paper's Table III in one command (``mgtr_ref.ablation``).
 
     mgtr-ref ablation [run] --protocol quick|laptop --out DIR [--data DIR] [--seeds 0 1 2]
-                      [--rows ROW ...] [--device cuda] [--nproc N] [--workers N]
+                      [--rows ROW ...] [--parallel auto|N] [--device cuda] [--nproc N]
+                      [--workers N]
                       [--epochs N] [--train-scenes N] [--test-scenes N]
     mgtr-ref ablation report --from DIR        restate DIR's summary from its results.json
     mgtr-ref ablation plan --from DIR --effect 0.005 [--metric mAP/average] [--subset NAME]
                       [--power 0.8] [--scenes 500 1000 2000 5000]
 
 Without ``--data`` the protocol's scenes are simulated into ``DIR/data``. Run it again after a
-stop: finished runs are skipped and an interrupted one resumes. ``--epochs``,
+stop: finished runs are skipped and an interrupted one resumes. ``--parallel`` trains that many
+runs side by side (default ``auto``: one per core on the CPU; a run's results do not depend on
+it). ``--epochs``,
 ``--train-scenes`` and ``--test-scenes`` change the protocol (its name gains ``+custom``).
 ``report`` recomputes the seed-level inference of a results folder without its runs
 (``mgtr_ref.ablation.stored``); ``plan`` prints the seeds and test scenes a step of
@@ -38,7 +41,7 @@ def _ablation(args) -> None:
         test_scenes=args.test_scenes)
     results = run_ablation(protocol, args.out, data=args.data,
                            rows=tuple(args.rows or ABLATION_ROWS), device=args.device,
-                           nproc=args.nproc, workers=args.workers,
+                           nproc=args.nproc, workers=args.workers, parallel=args.parallel,
                            command=" ".join(["mgtr-ref", *sys.argv[1:]]))
     rows = results["row_order"]
     print(f"{'row':<34}{'mAP':>16}{'minFDE':>16}")
@@ -85,6 +88,10 @@ def _power(text: str) -> float:
     return value
 
 
+def _parallel(text: str):
+    return text if text == "auto" else positive_int(text)
+
+
 def add_command(sub) -> None:
     """Register ``mgtr-ref ablation``."""
     from mgtr_ref.ablation.protocol import ABLATION_ROWS, PROTOCOLS
@@ -112,6 +119,9 @@ def add_command(sub) -> None:
     p.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the protocol's)")
     p.add_argument("--rows", nargs="+", choices=ABLATION_ROWS,
                    help="rows of Table III, in order (default: all four)")
+    p.add_argument("--parallel", type=_parallel, default="auto", metavar="auto|N",
+                   help="runs trained side by side (auto: one per core on the CPU, one on a "
+                   "GPU or with --nproc > 1)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--nproc", type=positive_int, default=1,
                    help="training processes per run (torchrun; 1: none)")

@@ -62,14 +62,16 @@ def pooled(parts: dict) -> VarianceParts:
 
 
 def timings(folder: Path, rows: int, seeds: int, scenes: int) -> dict:
-    """Seconds per training run, per (run, test scene) of scoring and per simulated test scene,
-    from ``folder/timings.jsonl`` (missing parts 0; no file: every part 0)."""
-    from mgtr_ref.ablation.runner import timing_records
+    """Seconds per training run (of the whole machine: a run that shared the cores with
+    others counts its share; it includes its own scoring where the run scored itself), per
+    (run, test scene) of scoring in the runner and per simulated test scene, from
+    ``folder/timings.jsonl`` (missing parts 0; no file: every part 0)."""
+    from mgtr_ref.ablation.records import timing_records
 
     train, score, simulate = [], 0.0, 0.0
-    for step, seconds, _ in timing_records(folder):
+    for step, seconds, _, parallel in timing_records(folder):
         if step.startswith("train "):
-            train.append(seconds)
+            train.append(seconds / parallel)
         elif step.startswith("score "):
             score += seconds
         elif step == "simulate test":

@@ -15,6 +15,12 @@ Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scen
 applied (``mgtr_ref.model.mgtr.ablation``) and the seed set (which draws the weights, the
 dropout and the batch order; the data stay the same). Every run is scored on the test split
 with the official metrics at its last epoch; there is no model selection on the test split.
+
+Every run has ``threads`` torch threads (1), whatever machine or schedule runs it: CPU kernels
+split their reductions by thread, so the same seed trained with 1 and with 2 threads ends
+apart (after one epoch of ``small`` on the sample town, 236 of 270 weight tensors differ, by
+up to 1.6e-4). With one thread per run the runner fills the cores with runs side by side,
+which also finishes more runs per hour (``mgtr_ref.ablation.runner``).
 ``PAPER_TABLE_III`` holds the paper's numbers for comparison.
 
 Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
@@ -59,6 +65,7 @@ class Protocol:
     precision: str = "fp32"     # the small model runs faster in fp32 than under bf16 autocast
     data_seed: int = 0
     bootstrap_draws: int = 1000
+    threads: int = 1            # torch threads of every run (see below): results depend on it
 
     def config(self, row: str, seed: int) -> MGTRConfig:
         """The model and training config of one run."""

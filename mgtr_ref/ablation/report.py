@@ -103,6 +103,9 @@ def _steps_table(table: dict, titles: dict, rows: list, key: str, every_run: boo
 
 
 def _differences(table: dict, titles: dict, rows: list, lines: list, paper=None) -> None:
+    if len(rows) < 2:
+        lines += ["", "One row only: no step to compare (run two or more rows)."]
+        return
     ruled = "after_rule" in table["differences"][rows[1]]["mAP/average"]
     which = "after the failed-run rule (struck-through seeds left out)" if ruled \
         else "every run"
@@ -159,7 +162,10 @@ def results_markdown(results: dict) -> str:
              f"- machine: {meta['cpu']}, {meta['cores']} core(s)"
              + (f", GPU {meta['gpu']}" if meta.get("gpu") else "")
              + f"; torch {meta['torch']}, precision {meta['precision']}",
-             f"- wall time of all steps (summed over sessions): {meta['wall_minutes']} min",
+             (f"- wall time over the runner's sessions: {meta['wall_minutes']} min (its steps "
+              f"one by one: {meta['step_minutes']} min; runs side by side each count theirs)"
+              if "step_minutes" in meta else
+              f"- wall time of all steps (summed over sessions): {meta['wall_minutes']} min"),
              f"- data: the first {p['train_scenes']} train and {p['test_scenes']} test scenes of "
              f"the sample town (data seed {p['data_seed']}); model preset `{p['preset']}`, "
              f"{p['epochs']} epoch(s), seeds {p['seeds']}",

@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,8 @@ import numpy as np
 
 from mgtr_ref.ablation.failed_runs import RULE, failed_runs, kept_seeds, training_summary
 from mgtr_ref.ablation.protocol import PAPER_TABLE_III, ROW_TITLES, Protocol
+from mgtr_ref.ablation.records import (elapsed_seconds, first_scenarios, git_commit,
+                                       read_timings)
 from mgtr_ref.ablation.steps import HIGHER_IS_BETTER, analyse, judge
 from mgtr_ref.ablation.subsets import SUBSETS, restrict, subset_tracks
 from mgtr_ref.metrics.bootstrap import check_paired, group_weights, scenario_draws
@@ -158,19 +159,6 @@ def summarise(out: Path, protocol: Protocol, rows, scenarios, say=print) -> dict
     return result
 
 
-def git_commit() -> str:
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                                "mgtr_ref"], capture_output=True, text=True, timeout=10
-                               ).stdout.strip()
-        return head + ("+uncommitted" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def _cpu_model() -> str:
     try:
         with open("/proc/cpuinfo") as fh:
@@ -206,7 +194,6 @@ def _clean(value):
 def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=None,
                   say=print, command: str | None = None) -> dict:
     """Summarise and write ``results.json``, ``results.md`` and ``ablation.png`` in ``out``."""
-    from mgtr_ref.ablation.runner import first_scenarios, read_timings
 
     if scenarios is None:
         scenarios = first_scenarios(test_files, protocol.test_scenes)
@@ -218,7 +205,8 @@ def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=Non
                         "date": time.strftime("%Y-%m-%d"),
                         **machine(), "precision": protocol.precision,
                         "threads": int(os.environ.get("OMP_NUM_THREADS", 0)) or None,
-                        "wall_minutes": round(seconds / 60, 1)},
+                        "wall_minutes": round((elapsed_seconds(out) or seconds) / 60, 1),
+                        "step_minutes": round(seconds / 60, 1)},
                "paper": PAPER_TABLE_III, "titles": ROW_TITLES,
                **summarise(out, protocol, rows, scenarios, say)}
     results = write_summary_files(out, results)

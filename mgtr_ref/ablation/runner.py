@@ -1,23 +1,32 @@
-"""``run_ablation``: train and score every Table III row for every seed, resumably.
+"""``run_ablation``: train and score every Table III row for every seed, resumably, several
+runs side by side.
 
 The output folder holds::
 
     OUT/protocol.json            the protocol (all runs of OUT share it; seeds may be added)
     OUT/data/                    the simulated scenes, unless --data names a folder
     OUT/cache/                   one sample cache for every run (keyed by content and inputs)
-    OUT/runs/<row>-seed<S>/      a ``mgtr-ref train`` run directory, plus
-                                 test_predictions.npz and test_metrics.json once scored
+    OUT/runs/<row>-seed<S>/      a ``mgtr-ref train`` run directory, with its
+                                 test_predictions.npz and test_metrics.json
     OUT/runs/constant_velocity/  the baseline's test_predictions.npz and test_metrics.json
-    OUT/logs/<row>-seed<S>.log   each training's output (with ``progress=False`` only)
+    OUT/logs/<row>-seed<S>.log   each training's output (runs side by side, or progress=False)
     OUT/timings.jsonl            wall time of every step, over all sessions
     OUT/results.json, results.md, ablation.png      (``mgtr_ref.ablation.results``)
 
 Each step is skipped when its output is there, so the command resumes after any stop: a run
 with a finished ``last.pt`` is not trained again, an unfinished one continues from it
 (``train --resume``: bit-identical to an uninterrupted run on the CPU), a run folder that a
-kill left without a checkpoint starts again, and a scored run is not scored again. Training
-runs in a child process (``python -m mgtr_ref.cli train``, or ``torchrun`` with ``nproc`` > 1),
-whose progress bars pass through; the runner prints a line per run with the time left.
+kill left without a checkpoint starts again, and a scored run is not scored again.
+
+**Runs side by side.** Each training is a child process (``python -m mgtr_ref.cli train``, or
+``torchrun`` with ``nproc`` > 1) with the protocol's ``threads`` torch threads (1), which
+also scores its last checkpoint on the test split (``train --test``); ``parallel`` of them run
+at once. ``"auto"`` runs ``cores // threads`` at once on the CPU (one at a time on a GPU or
+under torchrun): two 1-thread runs on 2 cores finish more steps per hour than one 2-thread
+run (``benchmarks/ablation_speed.py``). A run's weights and scores do not depend on the
+schedule: its thread count is fixed, its kernels are deterministic, and every run reads the
+same cache (tested: side by side and one by one give equal weights, bit for bit). One progress
+line follows every run's epochs; each child's output goes to ``OUT/logs``.
 
 Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
 
@@ -34,47 +43,12 @@ import time
 from pathlib import Path
 
 from mgtr_ref.ablation.protocol import ABLATION_ROWS, Protocol
+from mgtr_ref.ablation.records import first_scenarios, record_timing, run_name
 from mgtr_ref.utils import atomic_file
 
 BASELINE = "constant_velocity"
 SPLITS = ("train", "test")
 CHECKPOINT_EVERY = 100   # steps: a stopped run loses at most this many (~40 s of `small`)
-
-
-def record_timing(out: Path, step: str, seconds: float) -> None:
-    """Append one step's wall time and the package's git commit to ``out/timings.jsonl``
-    (summed over sessions; the results list every commit that did a step)."""
-    from mgtr_ref.ablation.results import git_commit
-
-    with open(out / "timings.jsonl", "a") as fh:
-        fh.write(json.dumps({"step": step, "seconds": round(seconds, 1),
-                             "git_commit": git_commit()}) + "\n")
-
-
-def timing_records(out: Path) -> list[tuple[str, float, str | None]]:
-    """(step, seconds, git commit) of every step recorded in ``out/timings.jsonl``, in order
-    (a torn or malformed line skipped; no file: none)."""
-    path, records = Path(out) / "timings.jsonl", []
-    for line in path.read_text().splitlines() if path.exists() else []:
-        try:
-            record = json.loads(line)
-            records.append((str(record["step"]), float(record["seconds"]),
-                            record.get("git_commit")))
-        except (ValueError, KeyError, TypeError, AttributeError):
-            continue
-    return records
-
-
-def read_timings(out: Path) -> tuple[float, list[str]]:
-    """Seconds of every step recorded in ``out/timings.jsonl`` and the git commits that did
-    them."""
-    records = timing_records(out)
-    commits = list(dict.fromkeys(commit for _, _, commit in records if commit))
-    return sum(seconds for _, seconds, _ in records), commits
-
-
-def run_name(row: str, seed: int) -> str:
-    return f"{row}-seed{seed}"
 
 
 def _write_json(path: Path, value) -> None:
@@ -92,6 +66,11 @@ def check_protocol(out: Path, protocol: Protocol) -> None:
                          if recorded.get(k) != wanted.get(k))
         if changed:
             k = changed[0]
+            if k not in recorded:
+                raise ValueError(f"{path}: this folder's runs were made by an earlier version "
+                                 f"of the runner, which did not fix {k} (now {wanted[k]!r}); "
+                                 f"new runs would not be comparable with them: use another "
+                                 f"--out")
             raise ValueError(f"{path}: this folder holds protocol runs with {k} = "
                              f"{recorded.get(k)!r}, not {wanted.get(k)!r}; use another --out")
         return
@@ -137,7 +116,7 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
     """Fill the cache for every row's inputs (rows that share inputs share entries), in
     ``workers`` processes, before any training: one pass over each split fills every row's
     entries (``prepare(also=...)``); the trainings then read them with none."""
-    from mgtr_ref.inputs.sample import SampleCache
+    from mgtr_ref.inputs.sample_cache import SampleCache
     from mgtr_ref.training import prepare
 
     inputs = list(dict.fromkeys(protocol.config(row, protocol.seeds[0]).inputs for row in rows))
@@ -158,7 +137,8 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
 
 
 def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir: Path,
-                   cache: Path, device: str, nproc: int, mode: str) -> list[str]:
+                   cache: Path, device: str, nproc: int, mode: str, test_files=(),
+                   threads: int | None = None) -> list[str]:
     head = ([sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={nproc}",
              "-m", "mgtr_ref.cli"] if nproc > 1 else [sys.executable, "-m", "mgtr_ref.cli"])
     command = [*head, "train", "--preset", protocol.preset, "--ablation", row,
@@ -166,6 +146,10 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
                "--scenes", str(protocol.train_scenes), "--precision", protocol.precision,
                "--device", device, "--cache", str(cache), "--out", str(run_dir),
                "--checkpoint-every", str(CHECKPOINT_EVERY), "--data", *map(str, train_files)]
+    if test_files:
+        command += ["--test", *map(str, test_files), "--test-scenes", str(protocol.test_scenes)]
+    if threads:
+        command += ["--threads", str(threads)]
     return command + ([f"--{mode}"] if mode else [])
 
 
@@ -182,27 +166,6 @@ def _train_mode(run_dir: Path) -> str:
     return "overwrite" if held else ""
 
 
-def _score(run_dir: Path, samples, scenarios, precision: str, device: str) -> None:
-    """Predict the test scenes with the run's last.pt and write its test files."""
-    from mgtr_ref.metrics.evaluate import evaluate_predictions
-    from mgtr_ref.training import load_checkpoint, predict_samples
-
-    model = load_checkpoint(run_dir / "last.pt", device)
-    predictions = predict_samples(model, samples, precision=precision)
-    _write_scores(run_dir, predictions, evaluate_predictions(scenarios, predictions))
-
-
-def _write_scores(run_dir: Path, predictions, metrics) -> None:
-    from mgtr_ref.metrics.config import METRICS
-
-    run_dir.mkdir(parents=True, exist_ok=True)
-    predictions.save(run_dir / "test_predictions.npz")
-    _write_json(run_dir / "test_metrics.json",
-                {"average": {m: metrics.average(m) for m in METRICS},
-                 "by_type_and_horizon": metrics.official_dict(),
-                 "num_groups": [int(n) for n in metrics.num_groups]})
-
-
 def _scored(run_dir: Path) -> bool:
     """Scored after its last checkpoint was written."""
     metrics, last = run_dir / "test_metrics.json", run_dir / "last.pt"
@@ -210,61 +173,211 @@ def _scored(run_dir: Path) -> bool:
                                  or metrics.stat().st_mtime >= last.stat().st_mtime)
 
 
+def side_by_side(parallel, device: str, nproc: int, runs: int, threads: int = 1) -> int:
+    """How many runs train at once: ``parallel`` as given (an int), or for ``"auto"`` as many
+    as the cores hold at ``threads`` each on the CPU, and one on a GPU or under torchrun;
+    never more than the runs to train."""
+    from mgtr_ref.runtime import available_cores
+
+    if parallel == "auto":
+        parallel = (1 if nproc > 1 or not device.startswith("cpu")
+                    else available_cores() // threads)
+    return max(1, min(int(parallel), runs))
+
+
+class _Trainings:
+    """The child processes of the runs being trained, at most ``slots`` at once, with one
+    progress line over all their epochs (from each run's ``metrics.jsonl``)."""
+
+    def __init__(self, out: Path, slots: int, threads: int | None, epochs: int, total: int,
+                 say, progress: bool):
+        from tqdm import tqdm
+
+        self.out, self.slots, self.threads, self.say = out, slots, threads, say
+        self.epochs = epochs
+        self.running: dict[str, tuple[subprocess.Popen, float, object, str]] = {}
+        self.passthrough = progress and slots == 1        # the child's own bars show
+        self.bar = tqdm(total=total, unit="epoch", desc="training", leave=False,
+                        disable=not progress or self.passthrough)
+        self.failed: list[str] = []
+        self.epochs_seen: dict[str, list[int]] = {}      # run -> [at its start, now]
+
+    def start(self, name: str, command: list[str]) -> None:
+        """Start one training (after waiting for a free slot)."""
+        while len(self.running) >= self.slots:
+            self.wait_one()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        if self.threads:
+            env.update(OMP_NUM_THREADS=str(self.threads), MKL_NUM_THREADS=str(self.threads))
+        log = None
+        if not self.passthrough:
+            (self.out / "logs").mkdir(exist_ok=True)
+            log = open(self.out / "logs" / f"{name}.log", "ab")
+        child = subprocess.Popen(command, env=env, stdout=log,
+                                 stderr=subprocess.STDOUT if log else None)
+        self.running[name] = (child, time.perf_counter(), log, " ".join(command))
+        start = _epochs_done(self.out / "runs" / name)
+        self.epochs_seen[name] = [start, start]
+
+    def wait_one(self) -> None:
+        """Wait until a running training ends; record its time, or its failure."""
+        while True:
+            for name, (child, tic, log, command) in list(self.running.items()):
+                if child.poll() is None:
+                    continue
+                del self.running[name]
+                if log is not None:
+                    log.close()
+                if child.returncode:
+                    where = "" if self.passthrough else f" (its output: {log.name})"
+                    self.failed.append(f"training {name} failed (exit {child.returncode})"
+                                       f"{where}: {command}")
+                    self.say(self.failed[-1])
+                else:
+                    seconds = time.perf_counter() - tic
+                    record_timing(self.out, f"train {name}", seconds, parallel=self.slots,
+                                  threads=self.threads)
+                    self.epochs_seen[name][1] = self.epochs
+                self._show()
+                return
+            self._show()
+            time.sleep(0.5)
+
+    def _show(self) -> None:
+        """The progress line: epochs done over all runs, and each running run's epoch."""
+        if self.bar.disable:
+            return
+        for name in self.running:
+            self.epochs_seen[name][1] = _epochs_done(self.out / "runs" / name)
+        self.bar.set_postfix_str(", ".join(f"{name} {self.epochs_seen[name][1]}/{self.epochs}"
+                                           for name in self.running))
+        gone = sum(now - start for start, now in self.epochs_seen.values())
+        self.bar.update(max(0, gone - self.bar.n))
+
+    def finish(self) -> None:
+        while self.running:
+            self.wait_one()
+        self.bar.close()
+
+    def stop(self) -> None:
+        """Stop every running training (an error or an interrupt here): each resumes from
+        its last checkpoint next time."""
+        for child, *_ in self.running.values():
+            child.terminate()
+        for child, _, log, _ in self.running.values():
+            child.wait()
+            if log is not None:
+                log.close()
+        self.running.clear()
+        self.bar.close()
+
+
+def _epochs_done(run_dir: Path) -> int:
+    """Epochs a run has logged in ``metrics.jsonl`` (0 before its first)."""
+    try:
+        lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        try:
+            return int(json.loads(line)["epoch"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return 0
+
+
+def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cache: Path,
+               device: str, nproc: int, parallel, say, progress: bool) -> None:
+    """Train (and score) every run of the protocol not yet finished, ``parallel`` at once."""
+    from mgtr_ref.runtime import available_cores
+
+    runs = [(row, seed) for seed in protocol.seeds for row in rows]
+    todo = []
+    for n, (row, seed) in enumerate(runs, 1):
+        mode = _train_mode(out / "runs" / run_name(row, seed))
+        if mode == "done":
+            say(f"[{n}/{len(runs)}] {row}, seed {seed}: trained")
+        else:
+            todo.append((n, row, seed, mode))
+    if not todo:
+        return
+    threads = protocol.threads
+    slots = side_by_side(parallel, device, nproc, len(todo), threads)
+    if slots > 1:
+        say(f"{len(todo)} run(s) to train, {slots} side by side with {threads} thread(s) each; "
+            f"their output: {out / 'logs'}")
+    if slots * threads * nproc > available_cores():
+        say(f"note: {slots} run(s) x {nproc} process(es) x {threads} thread(s) on "
+            f"{available_cores()} core(s): the runs will slow each other")
+    left = sum(protocol.epochs - _epochs_done(out / "runs" / run_name(r, s)) * (m == "resume")
+               for _, r, s, m in todo)
+    trainings = _Trainings(out, slots, threads, protocol.epochs, left, say, progress)
+    try:
+        for n, row, seed, mode in todo:
+            run_dir = out / "runs" / run_name(row, seed)
+            say(f"[{n}/{len(runs)}] {row}, seed {seed}: "
+                f"{'resuming' if mode == 'resume' else 'training'}")
+            if mode == "overwrite":
+                shutil.rmtree(run_dir)
+            trainings.start(run_name(row, seed), _train_command(
+                protocol, row, seed, train_files, run_dir, cache, device, nproc,
+                "resume" if mode == "resume" else "", test_files, threads))
+        trainings.finish()
+    except BaseException:
+        trainings.stop()
+        raise
+    if trainings.failed:
+        raise RuntimeError("; ".join(trainings.failed))
+
+
 def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device: str = "cpu",
                  nproc: int = 1, workers: int = 2, say=print, command: str | None = None,
-                 progress: bool = True) -> dict:
+                 progress: bool = True, parallel="auto") -> dict:
     """Train, score and summarise every (row, seed) of ``protocol`` into ``out`` (module
     docstring); returns the results (``mgtr_ref.ablation.results.summarise``).
-    ``progress=False``: no progress bars, and each training's output goes to
+    ``parallel``: runs side by side, an int or ``"auto"`` (``side_by_side``).
+    ``progress=False``: no progress line, and each training's output goes to
     ``out/logs/<run>.log`` instead of this process's terminal."""
     from mgtr_ref.ablation.results import write_results
     from mgtr_ref.baselines import constant_velocity
-    from mgtr_ref.inputs.sample import SampleCache
     from mgtr_ref.metrics.evaluate import evaluate_predictions
-    from mgtr_ref.training import prepare
+    from mgtr_ref.training import write_scores
 
     out = Path(out)
     check_protocol(out, protocol)
     started = time.perf_counter()
-    data = ensure_data(protocol, Path(data) if data is not None else None, out, workers, say)
-    train_files, test_files = split_files(data, "train"), split_files(data, "test")
-    cache = out / "cache"
-    _preprocess(protocol, rows, train_files, test_files, cache, workers, out, say, progress)
-    runs = [(row, seed) for seed in protocol.seeds for row in rows]
-    durations: list[float] = []
-    for n, (row, seed) in enumerate(runs, 1):
-        run_dir = out / "runs" / run_name(row, seed)
-        mode = _train_mode(run_dir)
-        left = len(runs) - n + 1
-        minutes = sum(durations) / len(durations) * left / 60 if durations else 0.0
-        eta = f", about {minutes:.0f} min left" if minutes >= 1 else ""
-        if mode == "done":
-            say(f"[{n}/{len(runs)}] {row}, seed {seed}: trained")
-            continue
-        say(f"[{n}/{len(runs)}] {row}, seed {seed}: "
-            f"{'resuming' if mode == 'resume' else 'training'}{eta}")
-        if mode == "overwrite":
-            shutil.rmtree(run_dir)
-            mode = ""
-        tic = time.perf_counter()
-        train = _train_command(protocol, row, seed, train_files, run_dir, cache, device,
-                               nproc, mode)          # not ``command``: the summary's
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        if progress:
-            done = subprocess.run(train, env=env)
-        else:
-            log = out / "logs" / f"{run_name(row, seed)}.log"
-            log.parent.mkdir(exist_ok=True)
-            with open(log, "ab") as fh:
-                done = subprocess.run(train, env=env, stdout=fh, stderr=subprocess.STDOUT)
-        if done.returncode:
-            where = "" if progress else f" (its output: {out / 'logs'})"
-            raise RuntimeError(f"training {run_name(row, seed)} failed (exit "
-                               f"{done.returncode}){where}: {' '.join(train)}")
-        durations.append(time.perf_counter() - tic)
-        record_timing(out, f"train {run_name(row, seed)}", durations[-1])
-    scenarios = None                                     # the test scenes, read once
-    for row in rows:                                     # score, one test set per row
+    try:
+        data = ensure_data(protocol, Path(data) if data is not None else None, out, workers,
+                           say)
+        train_files, test_files = split_files(data, "train"), split_files(data, "test")
+        cache = out / "cache"
+        _preprocess(protocol, rows, train_files, test_files, cache, workers, out, say,
+                    progress)
+        _train_all(protocol, rows, out, train_files, test_files, cache, device, nproc,
+                   parallel, say, progress)
+        scenarios = _score_left(protocol, rows, out, test_files, cache, workers, device, say)
+        baseline_dir = out / "runs" / BASELINE
+        if not _scored(baseline_dir):
+            scenarios = scenarios or first_scenarios(test_files, protocol.test_scenes)
+            predictions = constant_velocity(scenarios)
+            write_scores(baseline_dir, predictions,
+                         evaluate_predictions(scenarios, predictions))
+    finally:
+        record_timing(out, "elapsed", time.perf_counter() - started)
+    say(f"runs done in {(time.perf_counter() - started) / 60:.1f} min; summarising")
+    return write_results(out, protocol, rows, test_files, scenarios, say, command)
+
+
+def _score_left(protocol: Protocol, rows, out: Path, test_files, cache: Path, workers: int,
+                device: str, say) -> list | None:
+    """Score the runs that have no scores of their last checkpoint (trained by an older
+    runner, or stopped while scoring), one test set per row; returns the test scenarios if
+    it read them."""
+    from mgtr_ref.inputs.sample_cache import SampleCache
+    from mgtr_ref.training import SampleDataset, prepare, score_run
+
+    scenarios = None
+    for row in rows:
         todo = [seed for seed in protocol.seeds
                 if not _scored(out / "runs" / run_name(row, seed))]
         if not todo:
@@ -273,28 +386,10 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
         tic = time.perf_counter()
         entries, _, scenarios = prepare(test_files, SampleCache(cache, protocol.config(
             row, todo[0]).inputs), limit=protocol.test_scenes, keep=True, workers=workers)
-        samples = [SampleCache.load(path, i) for path, count in entries for i in range(count)]
+        dataset = SampleDataset(entries)
+        samples = [dataset[j] for j in range(len(dataset))]
         for seed in todo:
-            _score(out / "runs" / run_name(row, seed), samples, scenarios,
-                   protocol.precision, device)
+            score_run(out / "runs" / run_name(row, seed) / "last.pt", samples, scenarios,
+                      protocol.precision, device)
         record_timing(out, f"score {row}", time.perf_counter() - tic)
-    baseline_dir = out / "runs" / BASELINE
-    if not _scored(baseline_dir):
-        scenarios = scenarios or first_scenarios(test_files, protocol.test_scenes)
-        predictions = constant_velocity(scenarios)
-        _write_scores(baseline_dir, predictions, evaluate_predictions(scenarios, predictions))
-    say(f"runs done in {(time.perf_counter() - started) / 60:.1f} min; summarising")
-    return write_results(out, protocol, rows, test_files, scenarios, say, command)
-
-
-def first_scenarios(files, count: int) -> list:
-    """The first ``count`` scenarios of ``files``, in order."""
-    from mgtr_ref.io import iter_scenarios
-
-    out = []
-    for f in files:
-        for scenario in iter_scenarios(f):
-            if len(out) == count:
-                return out
-            out.append(scenario)
-    return out
+    return scenarios

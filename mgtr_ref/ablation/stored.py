@@ -78,7 +78,7 @@ def _restate_entry(entry: dict, scenes: int) -> str:
 
 def restate(results: dict) -> dict:
     """``results`` with every step's seed-level inference recomputed (module docstring)."""
-    from mgtr_ref.ablation.results import git_commit
+    from mgtr_ref.ablation.records import git_commit
 
     rows = results["row_order"]
     sources = set()

@@ -37,7 +37,8 @@ import numpy as np
 
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.frames import AgentFrame
-from mgtr_ref.scenario import ObjectType, Scenario
+from mgtr_ref.scenario import (STATE_HEADING, STATE_SIZE, STATE_VELOCITY, STATE_XY, STATE_XYZ,
+                               ObjectType, Scenario)
 
 NUM_AGENT_FEATURES = 30  # C_a
 # Named channels of the feature table above (history features) and of the future (x, y, vx, vy).
@@ -64,7 +65,7 @@ class AgentPolylines:
 def target_frame(scenario: Scenario, track_index: int) -> AgentFrame:
     """The frame of a track at the current step (origin and heading of its state)."""
     state = scenario.tracks.states[track_index, scenario.current_time_index]
-    return AgentFrame(origin=state[:3].copy(), heading=float(state[6]))
+    return AgentFrame(origin=state[STATE_XYZ].copy(), heading=float(state[STATE_HEADING]))
 
 
 def _select_agents(scenario: Scenario, target: int, config: InputConfig) -> np.ndarray:
@@ -73,8 +74,9 @@ def _select_agents(scenario: Scenario, target: int, config: InputConfig) -> np.n
     history = scenario.tracks.valid[:, now - config.history_steps + 1: now + 1]   # (A, T_h)
     candidates = np.flatnonzero(history.any(1))
     last = np.argmax(np.cumsum(history[candidates], 1), 1)                        # last valid
-    pos = scenario.tracks.states[candidates, now - config.history_steps + 1 + last, :2]
-    dist = np.hypot(*(pos - scenario.tracks.states[target, now, :2]).T)
+    pos = scenario.tracks.states[candidates, now - config.history_steps + 1 + last,
+                                 STATE_XY]
+    dist = np.hypot(*(pos - scenario.tracks.states[target, now, STATE_XY]).T)
     dist[candidates == target] = -1.0
     return candidates[np.argsort(dist, kind="stable")][: config.max_agents]
 
@@ -104,9 +106,9 @@ def agent_polylines(scenario: Scenario, target: int, config: InputConfig) -> Age
     idx = _select_agents(scenario, target, config)                                 # (A,)
     states = scenario.tracks.states[idx, now - th + 1: now + 1]                    # (A, T_h, 9)
     mask = scenario.tracks.valid[idx, now - th + 1: now + 1]                       # (A, T_h)
-    vel = frame.vectors(states[..., 7:9])                                          # (A, T_h, 2)
+    vel = frame.vectors(states[..., STATE_VELOCITY])                               # (A, T_h, 2)
     acc = _acceleration(vel, mask)                                                 # (A, T_h, 2)
-    heading = frame.headings(states[..., 6])
+    heading = frame.headings(states[..., STATE_HEADING])
     types = scenario.tracks.object_types[idx]
     a = len(idx)
     one_hot_type = (types[:, None] == np.array(_TYPES)).astype(np.float32)        # (A, 3)
@@ -114,7 +116,7 @@ def agent_polylines(scenario: Scenario, target: int, config: InputConfig) -> Age
     time_hot = np.broadcast_to(np.eye(th, dtype=np.float32), (a, th, th))
     seconds = np.broadcast_to(np.arange(th, dtype=np.float32) * 0.1, (a, th))[..., None]
     features = np.concatenate([
-        frame.points(states[..., :3]), states[..., 3:6], np.sin(heading)[..., None],
+        frame.points(states[..., STATE_XYZ]), states[..., STATE_SIZE], np.sin(heading)[..., None],
         np.cos(heading)[..., None], vel, acc,
         np.broadcast_to(one_hot_type[:, None], (a, th, 3)),
         np.broadcast_to(flags[:, None].astype(np.float32), (a, th, 2)), time_hot, seconds,
@@ -122,8 +124,8 @@ def agent_polylines(scenario: Scenario, target: int, config: InputConfig) -> Age
     features[~mask] = 0.0
     last = th - 1 - np.argmax(mask[:, ::-1], 1)                                    # (A,)
     future = scenario.tracks.states[idx, now + 1:]                                 # (A, T, 9)
-    fut = np.concatenate([frame.points(future[..., :3])[..., :2], frame.vectors(future[..., 7:9])],
-                         -1)
+    fut = np.concatenate([frame.points(future[..., STATE_XYZ])[..., :2],
+                          frame.vectors(future[..., STATE_VELOCITY])], -1)            # (A, T, 4)
     fut_mask = scenario.tracks.valid[idx, now + 1:]
     fut[~fut_mask] = 0.0
     return AgentPolylines(features=features, mask=mask, positions=features[np.arange(a), last, :3],

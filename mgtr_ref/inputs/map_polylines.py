@@ -42,7 +42,11 @@ MAP_TYPES = (["lane_undefined", "lane_freeway", "lane_surface_street", "lane_bik
              + [f"road_line_{i}" for i in range(9)]
              + ["road_edge_unknown", "road_edge_boundary", "road_edge_median",
                 "stop_sign", "crosswalk", "speed_bump", "driveway"])
-NUM_MAP_FEATURES = 7 + len(MAP_TYPES) + 4  # C_m = 31
+# The point feature columns of the module docstring's table, by name.
+POINT_XYZ, POINT_DIRECTION, POINT_CURVATURE, POINT_SPEED = slice(0, 3), slice(3, 5), 5, 6
+TYPE_START = 7                             # then one column per MAP_TYPES entry
+SIGNAL_START = TYPE_START + len(MAP_TYPES)  # then none, stop, caution, go
+NUM_MAP_FEATURES = SIGNAL_START + 4        # C_m = 31
 MPH_TO_MPS = 0.44704
 _SIGNAL_GROUP = {SignalState.ARROW_STOP: 1, SignalState.STOP: 1, SignalState.FLASHING_STOP: 1,
                  SignalState.ARROW_CAUTION: 2, SignalState.CAUTION: 2,
@@ -61,8 +65,8 @@ class MapPolylines:
     def in_frame(self, frame: AgentFrame, keep: np.ndarray) -> np.ndarray:
         """(P', N_s, C_m) features of polylines ``keep`` in a target agent's frame."""
         pts = self.points[keep].copy()
-        pts[..., :3] = frame.points(pts[..., :3])
-        pts[..., 3:5] = frame.vectors(pts[..., 3:5])
+        pts[..., POINT_XYZ] = frame.points(pts[..., POINT_XYZ])
+        pts[..., POINT_DIRECTION] = frame.vectors(pts[..., POINT_DIRECTION])
         pts[~self.point_mask[keep]] = 0.0
         return pts
 
@@ -102,9 +106,10 @@ def point_features(points: np.ndarray, type_index: int, speed: float, signal: in
     heading = np.unwrap(np.arctan2(direction[:, 1], direction[:, 0]))
     curvature = np.gradient(heading) / np.maximum(length[:, 0], 1e-3) if m > 2 else np.zeros(m)
     out = np.zeros((m, NUM_MAP_FEATURES), np.float32)
-    out[:, :3], out[:, 3:5], out[:, 5], out[:, 6] = points, direction, curvature, speed
-    out[:, 7 + type_index] = 1.0
-    out[:, 7 + len(MAP_TYPES) + signal] = 1.0
+    out[:, POINT_XYZ], out[:, POINT_DIRECTION] = points, direction
+    out[:, POINT_CURVATURE], out[:, POINT_SPEED] = curvature, speed
+    out[:, TYPE_START + type_index] = 1.0
+    out[:, SIGNAL_START + signal] = 1.0
     return out
 
 
@@ -136,6 +141,6 @@ def map_polylines(scenario: Scenario, config: InputConfig) -> MapPolylines:
     points = np.stack(pieces) if pieces else np.zeros((0, n_max, NUM_MAP_FEATURES), np.float32)
     mask = np.stack(masks) if masks else np.zeros((0, n_max), bool)
     count = np.maximum(mask.sum(1, keepdims=True), 1)
-    positions = (points[..., :3].astype(np.float64) * mask[..., None]).sum(1) / count
+    positions = (points[..., POINT_XYZ].astype(np.float64) * mask[..., None]).sum(1) / count
     return MapPolylines(points=points, point_mask=mask, granularity=np.array(grans, np.int64),
                         positions=positions)

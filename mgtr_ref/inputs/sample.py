@@ -3,8 +3,8 @@
 ``scene_samples(scenario, config)`` builds one ``AgentSample`` per agent to predict: its agent
 polylines, the map polylines and LiDAR voxels its context search selects, all in its own
 frame, plus the ground-truth futures. ``collate(samples)`` pads a list of samples into a
-``Batch`` of tensors with masks. ``SampleCache`` stores samples on disk (one ``.npz`` per
-scenario, keyed by the config), so that training does not redo the preprocessing.
+``Batch`` of tensors with masks. ``mgtr_ref.inputs.sample_cache`` stores samples on disk, so
+that training does not redo the preprocessing.
 
 Shape letters: ``B`` samples, ``A`` agents, ``T_h`` history steps, ``T`` future steps, ``M``
 map tokens (``Ñ_m``), ``N_s`` points per map polyline, ``L`` LiDAR tokens (``Ñ_l``).
@@ -13,11 +13,7 @@ Deviations from the paper: none beyond those of the modules it calls.
 """
 from __future__ import annotations
 
-import hashlib
-import warnings
-import zipfile
-from dataclasses import asdict, dataclass, fields
-from pathlib import Path
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -26,12 +22,8 @@ from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
 from mgtr_ref.inputs.lidar_voxels import empty_voxels, lidar_voxels
-from mgtr_ref.lidar_net.extractor import weights_id
 from mgtr_ref.inputs.map_polylines import map_polylines
-from mgtr_ref.scenario import Scenario
-from mgtr_ref.utils import atomic_file, check_npz_members
-
-CACHE_VERSION = 6  # bump when the preprocessing changes, to invalidate old caches
+from mgtr_ref.scenario import STATE_HEADING, STATE_VELOCITY, STATE_XY, Scenario
 
 
 @dataclass
@@ -62,7 +54,8 @@ def _select(scenario, target, maps, voxels, config: InputConfig) -> dict:
     """Context search of one target (Sec. III-A.3): selected map and LiDAR inputs in its frame."""
     frame = target_frame(scenario, target)
     state = scenario.tracks.states[target, scenario.current_time_index]
-    centre = search_centre(state[:2], float(state[6]), state[7:9], config)
+    centre = search_centre(state[STATE_XY], float(state[STATE_HEADING]), state[STATE_VELOCITY],
+                           config)
     m = nearest_tokens(maps.positions[:, :2], centre, config.num_map_tokens)
     ell = nearest_tokens(voxels.positions[:, :2], centre, config.num_lidar_tokens)
     return dict(map_points=maps.in_frame(frame, m), map_point_mask=maps.point_mask[m],
@@ -196,93 +189,3 @@ def collate(samples: list[AgentSample], config: InputConfig | None = None) -> Ba
     for kind, n in counts.items():                                       # (B, X) real tokens
         out[f"{kind}_token_mask"] = torch.arange(sizes[kind])[None] < torch.tensor(n)[:, None]
     return Batch(scenario_id=get("scenario_id"), **out)
-
-
-class SampleCache:
-    """On-disk cache of ``scene_samples``: ``root/<config hash>/<scenario id>-<digest>.npz``,
-    keyed by the input config, the extractor's weights and the scene's content."""
-
-    def __init__(self, root, config: InputConfig):
-        self.config = config
-        key = hashlib.sha1(repr((CACHE_VERSION, asdict(config), weights_id())).encode()
-                           ).hexdigest()[:12]
-        self.directory = Path(root) / key
-        self.directory.mkdir(parents=True, exist_ok=True)
-
-    def _path(self, scenario: Scenario, shared: dict | None = None) -> Path:
-        """``<id>-<content digest>.npz``: two scenes with one id (another seed, split or file)
-        never share an entry, and a changed scene is never served stale samples."""
-        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scenario.scenario_id)
-        digest = _shared({} if shared is None else shared, ("digest",), content_digest,
-                         scenario)
-        return self.directory / f"{safe}-{digest}.npz"
-
-    def samples(self, scenario: Scenario) -> list[AgentSample]:
-        """Cached samples of ``scenario``, computed and written on the first request (and
-        again if the cached file cannot be read)."""
-        path, count = self.entry(scenario)
-        return [self.load(path, i) for i in range(count)]
-
-    def entry(self, scenario: Scenario, shared: dict | None = None) -> tuple[str, int]:
-        """(cache file, number of samples) of ``scenario``, computed first if missing: what
-        ``load`` needs, so that a dataset holds file names instead of samples. ``shared``: as
-        in ``scene_samples``, for filling several caches from one scenario."""
-        shared = {} if shared is None else shared
-        path = self._path(scenario, shared)
-        if path.exists():
-            try:
-                check_npz_members(path)  # sizes declared within the file, no pickles
-                with np.load(path, allow_pickle=False) as f:
-                    return str(path), int(f["count"])
-            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-                warnings.warn(f"sample cache {path} unreadable ({exc}); recomputing",
-                              stacklevel=2)
-        return str(path), len(self._write(path, scenario, shared))
-
-    @staticmethod
-    def load(path, index: int) -> AgentSample:
-        """Sample ``index`` of a cache file written by this class (reads only its arrays)."""
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                return _sample(f, index, str(f["scenario_id"]))
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"sample cache {path}: sample {index} unreadable ({exc}); "
-                             f"delete the file to recompute it") from exc
-
-    def _write(self, path: Path, scenario: Scenario, shared: dict) -> list[AgentSample]:
-        samples = scene_samples(scenario, self.config, shared)
-        arrays = {f"{i}/{fl.name}": getattr(s, fl.name) for i, s in enumerate(samples)
-                  for fl in fields(AgentSample) if fl.name != "scenario_id"}
-        with atomic_file(path) as fh:  # compressed: padding-heavy arrays shrink ~12x
-            np.savez_compressed(fh, count=len(samples),
-                                scenario_id=np.str_(scenario.scenario_id), **arrays)
-        return samples
-
-
-def _sample(f, i: int, scenario_id: str) -> AgentSample:
-    return AgentSample(scenario_id=scenario_id,
-                       **{fl.name: f[f"{i}/{fl.name}"] for fl in fields(AgentSample)
-                          if fl.name != "scenario_id"})
-
-
-def content_digest(scenario: Scenario) -> str:
-    """16 hex digits of SHA-1 over everything the samples are made from: the id, the tracks,
-    the tracks to predict, the map, the signals and the LiDAR sweep."""
-    h = hashlib.sha1(scenario.scenario_id.encode())
-    t = scenario.tracks
-    for array in (t.ids, t.object_types, t.states, t.valid, scenario.timestamps_seconds,
-                  np.array([(r.track_index, r.difficulty) for r in scenario.tracks_to_predict]),
-                  np.array([scenario.current_time_index, scenario.sdc_track_index]),
-                  scenario.signals.step, scenario.signals.lane_id, scenario.signals.state,
-                  scenario.signals.stop_point):
-        h.update(np.ascontiguousarray(array).tobytes())
-    for feature in scenario.map_features:
-        h.update(repr(type(feature).__name__).encode())
-        for value in vars(feature).values():
-            h.update(np.ascontiguousarray(value).tobytes() if isinstance(value, np.ndarray)
-                     else repr(value).encode())
-    if scenario.lidar is not None:
-        for array in (scenario.lidar.points, scenario.lidar.labels,
-                      scenario.lidar.sensor_to_world):
-            h.update(np.ascontiguousarray(array).tobytes())
-    return h.hexdigest()[:16]

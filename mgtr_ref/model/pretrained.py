@@ -7,8 +7,8 @@ baseline (``weights/mgtr_small_baseline.pt``, for comparisons such as notebook 1
 ``provenance(name)`` returns ``weights/<file>.json``: the protocol,
 the run, the command and git commit that trained it, its file's SHA-256, and its test metrics
 beside constant velocity's on held-out towns. Our data is simulated, so, unlike weights trained
-on WOMD, these can be shipped. ``export(run_checkpoint, provenance)`` writes both files from a
-training run's ``last.pt`` (the optimiser and RNG states left out).
+on WOMD, these can be shipped. ``mgtr_ref.training.export_weights(run_checkpoint, about)`` writes
+both files from a training run's ``last.pt`` (the optimiser and RNG states left out).
 
 Taught in notebook 12 (``notebooks/12_qualitative.ipynb``).
 
@@ -17,7 +17,6 @@ Deviations from the paper: the paper ships no weights; these are the ``small`` p
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -41,22 +40,3 @@ def provenance(name: str = "pretrained") -> dict:
     """Where shipped weights come from and how they score (module docstring)."""
     path = checkpoint_path(name)
     return json.loads(path.with_name(path.name + ".json").read_text())
-
-
-def export(run_checkpoint, about: dict, out: Path = WEIGHTS) -> Path:
-    """Write ``out`` (weights, config, goals, history; no optimiser) from a run's checkpoint,
-    and ``out.json`` with ``about`` plus the weights' SHA-256."""
-    from mgtr_ref.training import load_checkpoint, save_checkpoint
-    from mgtr_ref.utils import atomic_file
-
-    model = load_checkpoint(run_checkpoint)
-    info = model.checkpoint_info
-    if not info["finished"]:
-        raise ValueError(f"{run_checkpoint}: an unfinished run (epoch {info['epoch']} of "
-                         f"{info['epochs']}) is not exported")
-    out = Path(out)
-    save_checkpoint(out, model, model.history, info["epoch"], info["epochs"])
-    digest = hashlib.sha256(out.read_bytes()).hexdigest()
-    with atomic_file(out.with_name(out.name + ".json")) as fh:
-        fh.write((json.dumps({**about, "sha256": digest}, indent=1) + "\n").encode())
-    return out
