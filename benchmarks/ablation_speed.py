@@ -16,10 +16,14 @@ folder of its own under ``--out``:
 Before the timed command, each folder's cache is filled (``mgtr-ref preprocess``, untimed) so
 that every schedule starts warm, as a resumed or repeated ablation does. Printed: each
 schedule's wall minutes and its speed-up over the first; then, run by run, whether the final
-weights (every tensor of ``last.pt``) and the test metrics (``test_metrics.json``) equal the
-first schedule's. ``--fixed-costs`` also times, on this checkout, what a run pays besides its
-steps: finding its samples (warm), the runner's check of the caches on a resume, and scoring
-the test scenes, per scene, so that they can be set against a run's training time.
+weights (every tensor of ``last.pt``) and the test metrics (``test_metrics.json``) are equal:
+between this checkout's schedules (they must be, bit for bit) and, for information, between
+``baseline`` and the first of them (they differ in the last bits: the baseline trained with
+every core's threads, the protocol now fixes one). ``--fixed-costs`` also times, on this
+checkout, what a run pays besides its steps: finding its samples (warm), the runner's check of
+the caches on a resume, and scoring the test scenes, per scene, so that they can be set
+against a run's training time (``--cache OUT/parallel/cache`` times a warm cache already
+made, and runs no schedule).
 
 Run it alone: another process on the same cores slows every schedule several-fold.
 """
@@ -84,8 +88,9 @@ def _same_runs(first: Path, other: Path, rows, seeds) -> list[tuple[str, bool, b
     return out
 
 
-def fixed_costs(data: Path, rows) -> dict[str, float]:
-    """Seconds per scene, on warm caches, of what a run pays besides its steps."""
+def fixed_costs(data: Path, rows, cache: Path | None = None) -> dict[str, float]:
+    """Seconds per scene, on warm caches (``cache``, e.g. a schedule's; else a temporary one
+    filled first, untimed), of what a run pays besides its steps."""
     sys.path.insert(0, str(ROOT))
     from mgtr_ref.ablation.protocol import PROTOCOLS
     from mgtr_ref.inputs.sample_cache import SampleCache
@@ -95,7 +100,7 @@ def fixed_costs(data: Path, rows) -> dict[str, float]:
     train_files = sorted(data.glob("train.tfrecord-*"))
     test_files = sorted(data.glob("test.tfrecord-*"))
     with tempfile.TemporaryDirectory() as tmp:
-        caches = [SampleCache(tmp, quick.config(row, 0).inputs) for row in rows]
+        caches = [SampleCache(cache or tmp, quick.config(row, 0).inputs) for row in rows]
         for files in (train_files, test_files):                 # fill, untimed
             prepare(files, caches[0], also=caches[1:], workers=2)
         tic = time.perf_counter()
@@ -107,8 +112,8 @@ def fixed_costs(data: Path, rows) -> dict[str, float]:
         check = (time.perf_counter() - tic) / (len(entries) * len(rows))
         config = quick.config(rows[0], 0)
         model_dir = Path(tmp) / "run"
-        train(config, train_files, model_dir, epochs=1, progress=False, cache_dir=tmp,
-              scenes=16)
+        train(config, train_files, model_dir, epochs=1, progress=False,
+              cache_dir=cache or tmp, scenes=16)
         tic = time.perf_counter()
         test, _, scenarios = prepare(test_files, caches[0], keep=True)
         dataset = SampleDataset(test)
@@ -132,6 +137,8 @@ def main() -> None:
                     "test shards (default: simulated into --out/data)")
     ap.add_argument("--out", type=Path, help="working folder (default: a temporary one)")
     ap.add_argument("--fixed-costs", action="store_true")
+    ap.add_argument("--cache", type=Path, help="--fixed-costs: a warm cache to time (e.g. "
+                    "OUT/parallel/cache of an earlier call)")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="ablation_speed_"))
     data = args.data or out / "data"
@@ -140,6 +147,7 @@ def main() -> None:
             _cli(ROOT, "simulate", "--scenes", str(scenes), "--split", split, "--seed", "0",
                  "--workers", "2", "--out", str(data))
     minutes, tree = {}, None
+    args.schedules = [] if args.fixed_costs and args.cache else args.schedules
     try:
         for name in args.schedules:
             if name == "baseline":
@@ -153,19 +161,23 @@ def main() -> None:
         if tree is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(tree)], check=False)
-    first = args.schedules[0]
+    first = args.schedules[0] if args.schedules else None
     runs = len(args.rows) * len(args.seeds)
-    print(f"\n{runs} run(s) of the quick protocol ({args.epochs or 8} epochs), "
-          f"{os.cpu_count()} cores, warm caches:")
+    if first:
+        print(f"\n{runs} run(s) of the quick protocol ({args.epochs or 8} epochs), "
+              f"{os.cpu_count()} cores, warm caches:")
     for name, value in minutes.items():
         print(f"  {name:<10}{value:>7.1f} min   {minutes[first] / value:>5.2f}x {first}")
-    for name in args.schedules[1:]:
-        for run, weights, metrics in _same_runs(out / first, out / name, args.rows,
-                                                args.seeds):
-            print(f"  {name} vs {first}, {run}: weights {'equal' if weights else 'DIFFER'}, "
-                  f"test metrics {'equal' if metrics else 'DIFFER'}")
+    ours = [name for name in args.schedules if name != "baseline"]
+    pairs = [(ours[0], name) for name in ours[1:]]          # the identity the runner promises
+    if "baseline" in args.schedules and ours:               # for information: other threads
+        pairs.append(("baseline", ours[0]))
+    for a, b in pairs:
+        for run, weights, metrics in _same_runs(out / a, out / b, args.rows, args.seeds):
+            print(f"  {b} vs {a}, {run}: weights {'equal' if weights else 'differ'}, "
+                  f"test metrics {'equal' if metrics else 'differ'}")
     if args.fixed_costs:
-        for what, seconds in fixed_costs(data, args.rows).items():
+        for what, seconds in fixed_costs(data, args.rows, args.cache).items():
             print(f"  {what}: {seconds * 1000:.1f} ms")
 
 

@@ -6,8 +6,13 @@ A protocol fixes everything an ablation number depends on except the row and the
 protocol    train  test    model  epochs  seeds  for
 ==========  =====  ======  =====  ======  =====  =========================================
 ``quick``   400    100     small  8       0      a class or a first look (~20 min, 2 cores)
-``laptop``  1,200  500     small  6       0 1 2  the committed results (~3 h, 2 cores)
+``laptop``  1,200  500     small  6       0 1 2  the committed results (~2 h, 2 cores)
 ==========  =====  ======  =====  ======  =====  =========================================
+
+The times are for the runner's default, runs side by side (``mgtr_ref.ablation.runner``),
+simulation and preprocessing included: ``quick`` from its measured epochs (49 s each, two runs
+at a time), ``laptop`` projected from them; the committed ``laptop`` results took 185 min one
+run after the other with the earlier runner.
 
 Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scenes`` of the
 ``train`` split and the first ``test_scenes`` of the ``test`` split, whose towns never train
