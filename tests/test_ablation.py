@@ -303,3 +303,28 @@ def test_a_folder_of_an_earlier_runner_is_not_mixed_with_new_runs(tmp_path):
     with pytest.raises(ValueError, match="earlier version of the runner, which did not fix "
                                          "threads"):
         check_protocol(tmp_path, quick)
+
+
+def test_after_a_failed_training_no_new_one_starts_and_the_running_ones_finish(tmp_path):
+    """Runs side by side: one child fails; the one running beside it finishes and records its
+    time, none starts after the failure, and the failure names the run and its log."""
+    import sys
+
+    from mgtr_ref.ablation.runner import _Trainings
+
+    (tmp_path / "runs").mkdir()
+    said, started = [], []
+    trainings = _Trainings(tmp_path, 2, 1, 1, 4, said.append, False)
+    for name, code in (("slow", "import time; time.sleep(1.0)"),
+                       ("broken", "import sys; print('no such row'); sys.exit(3)"),
+                       ("next", "pass"), ("last", "pass")):
+        if not trainings.free_slot():
+            break
+        trainings.start(name, [sys.executable, "-c", code])
+        started.append(name)
+    trainings.finish()
+    assert started == ["slow", "broken"]
+    assert len(trainings.failed) == 1 and "training broken failed (exit 3)" in said[0]
+    assert "no such row" in (tmp_path / "logs" / "broken.log").read_text()
+    steps = [json.loads(line)["step"] for line in (tmp_path / "timings.jsonl").open()]
+    assert steps == ["train slow"]

@@ -202,10 +202,16 @@ class _Trainings:
         self.failed: list[str] = []
         self.epochs_seen: dict[str, list[int]] = {}      # run -> [at its start, now]
 
-    def start(self, name: str, command: list[str]) -> None:
-        """Start one training (after waiting for a free slot)."""
-        while len(self.running) >= self.slots:
+    def free_slot(self) -> bool:
+        """Wait until a training may start; False once one has failed (the running ones
+        finish, no new one starts)."""
+        while len(self.running) >= self.slots and not self.failed:
             self.wait_one()
+        return not self.failed
+
+    def start(self, name: str, command: list[str]) -> None:
+        """Start one training in a free slot (``free_slot`` first)."""
+        assert len(self.running) < self.slots, "no free slot"
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         if self.threads:
             env.update(OMP_NUM_THREADS=str(self.threads), MKL_NUM_THREADS=str(self.threads))
@@ -315,6 +321,8 @@ def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cac
     try:
         for n, row, seed, mode in todo:
             run_dir = out / "runs" / run_name(row, seed)
+            if not trainings.free_slot():
+                break                                    # one failed: start no more
             say(f"[{n}/{len(runs)}] {row}, seed {seed}: "
                 f"{'resuming' if mode == 'resume' else 'training'}")
             if mode == "overwrite":
