@@ -189,7 +189,7 @@ class _Trainings:
     """The child processes of the runs being trained, at most ``slots`` at once, with one
     progress line over all their epochs (from each run's ``metrics.jsonl``)."""
 
-    def __init__(self, out: Path, slots: int, threads: int | None, epochs: int, total: int,
+    def __init__(self, out: Path, slots: int, threads: int, epochs: int, total: int,
                  say, progress: bool):
         from tqdm import tqdm
 
@@ -212,9 +212,8 @@ class _Trainings:
     def start(self, name: str, command: list[str]) -> None:
         """Start one training in a free slot (``free_slot`` first)."""
         assert len(self.running) < self.slots, "no free slot"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        if self.threads:
-            env.update(OMP_NUM_THREADS=str(self.threads), MKL_NUM_THREADS=str(self.threads))
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": str(self.threads),
+               "MKL_NUM_THREADS": str(self.threads)}          # NumPy's threads as torch's
         log = None
         if not self.passthrough:
             (self.out / "logs").mkdir(exist_ok=True)
