@@ -217,6 +217,41 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
 # longer and scores the whole fit with the metrics; telling modes apart in *new* scenes
 # needs a real training split.
 #
+# ## Does a trained model refine its modes and use its context?
+# `mgtr_ref.diagnostics` measures it on any checkpoint: how far each decoder layer moves its
+# modes from the position it started from, how far the mode that learns a sample's future
+# (nearest goal) ends from the truth beside its bare goal, and how far the predictions move
+# when a kind of token is removed (every agent but the target, the map, the LiDAR). Here: the
+# shipped model (the quick Table III protocol's full row) on the 16 sample-town scenes.
+
+# %%
+from mgtr_ref.diagnostics import layer_refinement, prediction_change
+from mgtr_ref.training import load_checkpoint
+
+shipped = load_checkpoint("pretrained")
+town = read_all(["../data_samples/town/samples.tfrecord-00000-of-00001"])
+town_batch = collate([s for sc in town for s in scene_samples(sc, shipped.config.inputs)],
+                     shipped.config.inputs)
+for j, layer in enumerate(layer_refinement(shipped, town_batch), 1):
+    print(f"layer {j}: modes move {layer['from_query_m']:.2f} m from their query; the learning "
+          f"mode ends {layer['learning_mode_error_m']:.2f} m from the truth "
+          f"(its goal: {layer['goal_error_m']:.2f} m)")
+moves = {}
+for kind in ("agents", "map", "lidar"):
+    change = prediction_change(shipped, town_batch, kind)
+    moves[kind] = float(change["endpoint_m"].mean())
+    print(f"without {kind:6}: endpoints move {moves[kind]:.2f} m, mode probabilities "
+          f"{float(change['probability_tv'].mean()):.2f} (total variation)")
+assert moves["lidar"] < moves["map"]
+
+# %% [markdown]
+# The decoder moves its modes a few decimetres, and the mode that learns a future ends further
+# from it than its bare goal: this model mostly *scores* near-fixed anchors instead of refining
+# them. Removing every LiDAR token moves its endpoints by centimetres, the map by a little
+# more. A Table III step can only show that a component helps if the model uses what the
+# component gives, so these numbers come before any ablation. `benchmarks/context_use.py`
+# prints them for any run, by type, on the LiDAR subsets and with the official metrics.
+#
 # ## Summary
 # * Intention goals: K-means centres of 8 s endpoints per type, in the agent frame.
 # * Each query carries a learned embedding of its position: the goal, then its own predicted
@@ -225,6 +260,8 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
 #   motion-aware search centre (θ) and near the query's predicted path (η): a set, with a
 #   budget per kind.
 # * The means are anchored on the query position: a straight run to it plus a learned residual.
+# * `mgtr_ref.diagnostics` says whether a trained model moves its modes and uses each kind of
+#   token.
 #
 # ## Exercises
 # 1. Compute goals with `k=16`. Which manoeuvres lose their own goal first?

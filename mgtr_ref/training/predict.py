@@ -25,18 +25,20 @@ from mgtr_ref.runtime import autocast, resolve_precision
 from mgtr_ref.utils import atomic_file
 
 
-def predict_samples(model: MGTR, samples, batch_size: int = 16,
-                    precision: str = "fp32") -> Predictions | None:
+def predict_samples(model: MGTR, samples, batch_size: int = 16, precision: str = "fp32",
+                    transform=None) -> Predictions | None:
     """``predict_scenarios`` on samples already made (for instance from the cache); None
-    for no samples."""
+    for no samples. ``transform(batch) -> batch``, if given, changes each batch before the
+    model sees it (``mgtr_ref.diagnostics.without`` removes a kind of token)."""
     cfg = model.config.inputs
     device = next(model.parameters()).device
     chosen = resolve_precision(precision, device)
     was_training = model.training
     model.eval()
     with autocast(chosen, device):
-        parts = [model.predict(collate(samples[i: i + batch_size], cfg).to(device))
-                 for i in range(0, len(samples), batch_size)]    # none for no samples
+        batches = (collate(samples[i: i + batch_size], cfg).to(device)
+                   for i in range(0, len(samples), batch_size))  # none for no samples
+        parts = [model.predict(transform(b) if transform else b) for b in batches]
     model.train(was_training)
     return concatenate_predictions(parts)
 
