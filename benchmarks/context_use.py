@@ -20,9 +20,9 @@ town). Printed, over every target of the first ``--scenes`` scenes:
 
 On the shipped model (``pretrained``, the quick protocol's full row) and the 16 sample-town
 scenes: removing the LiDAR moves the endpoints by 4 cm (probabilities by 0.05), removing the
-map by 0.19 m (0.20), the other agents by 4 cm; the three layers move their modes 0.27, 0.25 and 0.43 m, and the learning mode
-ends 3.13 m from the truth where its bare goal is 2.37 m from it; the auxiliary loss is 77 %
-of the total.
+map by 0.19 m (0.20), the other agents by 4 cm; the three layers move their modes 0.27, 0.25
+and 0.43 m, and the learning mode ends 3.13 m from the truth where its bare goal is 2.37 m from
+it; the auxiliary loss is 77 % of the total.
 """
 from __future__ import annotations
 
