@@ -41,6 +41,7 @@ Deviations from the paper: none (not part of the paper).
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -57,6 +58,9 @@ from mgtr_ref.town.simulate import add_command as add_simulate_command
 from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
 from mgtr_ref.io.womd_lidar import lasers_per_frame
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
+
+# Errors of the machine rather than of the program: said in one line, like a bad flag.
+FULL_OR_READ_ONLY = {errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EDQUOT}
 
 
 def _type_name(value: int) -> str:
@@ -200,6 +204,12 @@ def _run(args) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except OSError as error:
+        if error.errno not in FULL_OR_READ_ONLY:
+            raise
+        print(f"mgtr-ref {args.command}: error: {error.filename or 'writing'}: "
+              f"{error.strerror}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"mgtr-ref {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -5,8 +5,9 @@
 * ``refuse_overwriting_inputs``: an output that is the same file as an input (``--out`` equal to
   ``--data``, a checkpoint, the predictions, a training file, a picture ``predict --png`` would
   write) is refused before anything is written: the input would be destroyed.
-* ``check_output_file``: the folder of an output file exists and is writable, checked before
-  the work, so that nothing computed is lost at the end.
+* ``check_output_file``: the folder of an output file exists and is writable, and the file is
+  not something other than a regular file (a device such as ``/dev/null``, a FIFO), checked
+  before the work, so that nothing computed is lost at the end.
 * ``check_device``: ``cpu``, ``cuda`` or ``cuda:N`` that exists; anything else is an error.
 * ``finite_json``: JSON text without ``NaN`` / ``Infinity`` (not JSON): non-finite numbers
   become ``null``.
@@ -95,6 +96,13 @@ def check_output_file(flag: str, path) -> None:
         raise ValueError(f"{flag} {path}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise ValueError(f"{flag} {path}: the folder {folder} is not writable")
+    from mgtr_ref.io.atomic import writable_target
+
+    try:
+        writable_target(path)
+    except ValueError:
+        raise ValueError(f"{flag} {path} exists and is not a regular file (a device, a FIFO "
+                         "or a socket); name a file") from None
 
 
 def check_device(device: str) -> str:

@@ -125,7 +125,8 @@ def _train(args) -> None:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: not a directory")
-    held = sorted(p.name for p in out.iterdir() if p.name != "cache") if out.is_dir() else []
+    held = (sorted(p.name for p in out.iterdir()                      # hidden: the lock, parts
+                   if p.name != "cache" and not p.name.startswith(".")) if out.is_dir() else [])
     if held and not (args.resume or args.overwrite):
         raise ValueError(f"--out {out} already holds {', '.join(held[:5])}: give --resume "
                          f"to continue that run or --overwrite to start it again")
@@ -175,9 +176,13 @@ def _predict(args) -> None:
         print(f"mgtr-ref predict: warning: {args.checkpoint} is from an unfinished run "
               f"(epoch {info['epoch']} of {info['epochs']})", file=sys.stderr)
     scenarios = read_all(args.data)
-    for scenario in scenarios if args.png else []:  # every picture, before any work
-        refuse_overwriting_inputs({"--png": Path(args.png) / f"{scenario.scenario_id}.png"},
-                                  inputs)
+    pictures = []
+    if args.png:
+        from mgtr_ref.viz import picture_paths
+
+        pictures = picture_paths(args.png, scenarios)
+    for picture in pictures:  # every picture, before any work
+        refuse_overwriting_inputs({"--png": picture}, inputs)
     predictions = predict_scenarios(model, scenarios, precision=args.precision)
     predictions.save(args.out)
     print(f"wrote {args.out}: {len(predictions)} agent(s) in {len(scenarios)} scenario(s)")
@@ -186,8 +191,8 @@ def _predict(args) -> None:
         from mgtr_ref.viz import save_scenario_png
 
         Path(args.png).mkdir(parents=True, exist_ok=True)
-        for scenario in scenarios:  # one picture each
-            save_scenario_png(scenario, Path(args.png) / f"{scenario.scenario_id}.png",
+        for scenario, picture in zip(scenarios, pictures, strict=True):  # one picture each
+            save_scenario_png(scenario, picture,
                               predictions=predictions_by_track(scenario, predictions))
         print(f"wrote {len(scenarios)} picture(s) to {args.png}")
 

@@ -5,7 +5,8 @@ metrics beside constant velocity's, and pictures with the LiDAR, the map and the
 
 ``demo(model, scenarios, out, pictures)`` predicts every track to predict, scores the model
 and the constant-velocity baseline (``mgtr_ref.baselines``) with the official metrics, writes
-``out/<scenario>.png`` for the first ``pictures`` scenes (zoomed to the agents to predict) and
+``out/<scenario id>.png`` for the first ``pictures`` scenes (zoomed to the agents to predict; the
+id made a safe file name, ``mgtr_ref.viz.picture_paths``) and
 ``out/predictions.npz``, and returns the two results.
 
 Taught in notebook 12 (``notebooks/12_qualitative.ipynb``).
@@ -45,7 +46,7 @@ def demo(model, scenarios: list, out, pictures: int = 4, precision: str = "fp32"
     from mgtr_ref.baselines import constant_velocity
     from mgtr_ref.metrics.evaluate import evaluate_predictions
     from mgtr_ref.training import predict_scenarios
-    from mgtr_ref.viz import save_scenario_png, target_extent
+    from mgtr_ref.viz import picture_paths, save_scenario_png, target_extent
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,8 +55,9 @@ def demo(model, scenarios: list, out, pictures: int = 4, precision: str = "fp32"
     results = {"MGTR (pretrained)": evaluate_predictions(scenarios, predictions),
                "constant velocity": evaluate_predictions(scenarios,
                                                          constant_velocity(scenarios))}
-    for scenario in scenarios[:pictures]:
+    chosen = scenarios[:pictures]
+    for scenario, picture in zip(chosen, picture_paths(out, chosen), strict=True):
         shown = predictions_by_track(scenario, predictions)
-        save_scenario_png(scenario, out / f"{scenario.scenario_id}.png", predictions=shown,
+        save_scenario_png(scenario, picture, predictions=shown,
                           extent=target_extent(scenario, shown))
     return results

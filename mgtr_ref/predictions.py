@@ -93,14 +93,32 @@ class Predictions:
             raise PredictionsError(str(exc).replace("predictions:", f"{path}:", 1)) from None
 
 
+def _whole_numbers(values, name: str, source: str) -> np.ndarray:
+    """``values`` as int64, refusing what would change in the cast: a track id of 2.5 is not
+    track 2, and text is not an id."""
+    array = np.asarray(values)
+    if array.dtype.kind in "iu":
+        return array.astype(np.int64)
+    if array.dtype.kind not in "fb":
+        raise PredictionsError(f"{source}: {name} has dtype {array.dtype}, expected integers")
+    whole = np.isfinite(array) & (array == np.round(array)) if array.dtype.kind == "f" else \
+        np.ones(array.shape, bool)
+    if not whole.all():
+        index = tuple(int(i) for i in np.argwhere(~whole)[0])
+        raise PredictionsError(f"{source}: {name} at index {index} is {array[index]}, not a "
+                               "whole number")
+    return array.astype(np.int64)
+
+
 def check_predictions(p: Predictions, source: str) -> None:
     """Shapes, dtypes, finiteness and unique (scenario, track) keys; raise ``PredictionsError``."""
     object.__setattr__(p, "scenario_id", np.asarray(p.scenario_id).astype(str))
-    object.__setattr__(p, "track_id", np.asarray(p.track_id).astype(np.int64))
+    object.__setattr__(p, "track_id", _whole_numbers(p.track_id, "track_id", source))
     object.__setattr__(p, "trajectory", np.asarray(p.trajectory, np.float32))
     object.__setattr__(p, "score", np.asarray(p.score, np.float32))
     if p.track_index is not None:
-        object.__setattr__(p, "track_index", np.asarray(p.track_index).astype(np.int64))
+        object.__setattr__(p, "track_index", _whole_numbers(p.track_index, "track_index",
+                                                            source))
         if p.track_index.shape != p.track_id.shape:
             raise PredictionsError(f"{source}: track_index shape {p.track_index.shape}, "
                                    f"expected {p.track_id.shape}")

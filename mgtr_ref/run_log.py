@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from mgtr_ref.utils import atomic_file
+from mgtr_ref.utils import atomic_file, save_figure
 
 CURVE_METRICS = ("mAP", "SoftmAP")           # drawn on the validation panel
 RECORD_KEYS = ("kind", "epoch", "step", "lr", "loss", "samples_per_s")  # of every record
@@ -152,5 +152,5 @@ def plot_run(records: list[dict], out, title: str = "") -> None:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save_figure(fig, out, dpi=110)
     plt.close(fig)

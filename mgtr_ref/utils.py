@@ -6,16 +6,16 @@ from __future__ import annotations
 
 import os
 import random
-import tempfile
 import zipfile
 import zlib
 from contextlib import contextmanager
-from glob import escape as glob_escape
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 import torch
+
+from mgtr_ref.io.atomic import publish, temporary_beside
 
 
 def seed_everything(seed: int = 0) -> np.random.Generator:
@@ -33,21 +33,51 @@ def seed_everything(seed: int = 0) -> np.random.Generator:
 @contextmanager
 def atomic_file(path) -> Iterator:
     """Open a temporary file next to ``path`` for binary writing; on success it replaces
-    ``path`` in one step, on any error it is removed and an existing ``path`` stays intact.
-    The temporary file is hidden (``.<name>.*.part``), which directory readers skip; one left
-    by a killed earlier write of the same ``path`` is removed first."""
-    path = Path(path)
-    for stale in path.parent.glob(f".{glob_escape(path.name)}.*.part"):  # a killed earlier write
-        stale.unlink(missing_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    ``path`` in one step, on any error (a full disk included) it is removed and an existing
+    ``path`` stays intact (``mgtr_ref.io.atomic``: a symlink is written through, any other
+    non-regular file there is refused, and a killed writer's temporary file is cleaned up
+    without touching one another writer still has open)."""
+    fd, tmp, target = temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             yield fh
-        os.replace(tmp, path)
+        publish(tmp, target)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def save_figure(fig, path, dpi: int) -> Path:
+    """Write a matplotlib figure atomically (``atomic_file``): a failed write (a full disk,
+    a device given as the output) leaves an earlier picture intact. The format follows the
+    file's extension (PNG without one)."""
+    path = Path(path)
+    with atomic_file(path) as fh:
+        fig.savefig(fh, dpi=dpi, format=path.suffix[1:].lower() or "png")
+    return path
+
+
+SAFE_NAME_CHARACTERS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+                                 "0123456789._-")
+MAX_NAME_LENGTH = 100
+
+
+def safe_file_name(text: str, taken: set[str] | None = None) -> str:
+    """A file name made from ``text`` (a scenario id read from a file, which may hold ``/``,
+    ``..`` or be an absolute path): letters, digits, ``.``, ``_`` and ``-`` kept, anything
+    else replaced by ``_``, no leading dot, at most 100 characters. Where that changed the
+    text, or the name is already in ``taken`` (which then receives it), the first 8 hex
+    digits of the text's SHA-1 are appended, so different ids never share a file."""
+    import hashlib
+
+    name = "".join(c if c in SAFE_NAME_CHARACTERS else "_" for c in text).lstrip(".")
+    name = name[:MAX_NAME_LENGTH]
+    if name != text or not name or (taken is not None and name in taken):
+        name = f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:8]}"
+    if taken is not None:
+        taken.add(name)
+    return name
 
 
 DEFLATE_MAX_RATIO = 1032  # deflate's largest expansion of its compressed bytes

@@ -11,6 +11,8 @@ Deviations from the paper: none (figures only).
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
@@ -18,6 +20,7 @@ from matplotlib.patches import Patch, Polygon
 
 from mgtr_ref.scenario import (Crosswalk, Driveway, LaneCenter, LaneType, LidarClass,
                                ObjectType, RoadEdge, RoadLine, Scenario, SpeedBump, StopSign)
+from mgtr_ref.utils import safe_file_name, save_figure
 
 AGENT_COLORS = {ObjectType.VEHICLE: "#1f77b4", ObjectType.PEDESTRIAN: "#d62728",
                 ObjectType.CYCLIST: "#2ca02c", ObjectType.OTHER: "#7f7f7f",
@@ -231,10 +234,19 @@ def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
     return ax
 
 
+def picture_paths(folder, scenarios) -> list[Path]:
+    """``folder/<id>.png`` for each scene, its id made a safe file name
+    (``mgtr_ref.utils.safe_file_name``: an id read from a file never leads outside ``folder``,
+    and two scenes never share a picture)."""
+    taken: set[str] = set()
+    return [Path(folder) / f"{safe_file_name(s.scenario_id, taken)}.png" for s in scenarios]
+
+
 def save_scenario_png(scenario: Scenario, path, **kwargs) -> None:
-    """Draw ``scenario`` (see ``draw_scenario``) and write it as a PNG file."""
+    """Draw ``scenario`` (see ``draw_scenario``) and write it as a PNG file (atomically:
+    ``mgtr_ref.utils.save_figure``)."""
     fig, ax = plt.subplots(figsize=(8, 8))
     draw_scenario(scenario, ax, **kwargs)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     plt.close(fig)

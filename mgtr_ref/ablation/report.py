@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mgtr_ref.ablation.steps import FAMILY, HIGHER_IS_BETTER, primary
+from mgtr_ref.utils import save_figure
 
 NAMES = {"mAP": "mAP", "SoftmAP": "soft mAP", "minADE": "minADE", "minFDE": "minFDE",
          "MissRate": "MR"}
@@ -250,6 +251,6 @@ def plot_results(results: dict, path) -> Path:
     fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8,
                frameon=False)
     fig.tight_layout(rect=(0, 0.07, 1, 1), w_pad=3)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)

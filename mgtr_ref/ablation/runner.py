@@ -44,6 +44,7 @@ from pathlib import Path
 
 from mgtr_ref.ablation.protocol import ABLATION_ROWS, Protocol
 from mgtr_ref.ablation.records import first_scenarios, record_timing, run_name
+from mgtr_ref.io.atomic import locked_folder
 from mgtr_ref.utils import atomic_file
 
 BASELINE = "constant_velocity"
@@ -344,14 +345,23 @@ def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device:
     docstring); returns the results (``mgtr_ref.ablation.results.summarise``).
     ``parallel``: runs side by side, an int or ``"auto"`` (``side_by_side``).
     ``progress=False``: no progress line, and each training's output goes to
-    ``out/logs/<run>.log`` instead of this process's terminal."""
+    ``out/logs/<run>.log`` instead of this process's terminal. One ablation at a time writes
+    into ``out`` (``mgtr_ref.io.atomic.locked_folder``)."""
+    out = Path(out)
+    with locked_folder(out, "mgtr-ref ablation"):
+        check_protocol(out, protocol)
+        return _run_ablation(protocol, out, data, rows, device, nproc, workers, say, command,
+                             progress, parallel)
+
+
+def _run_ablation(protocol, out: Path, data, rows, device, nproc, workers, say, command,
+                  progress, parallel) -> dict:
+    """``run_ablation`` once its folder is locked."""
     from mgtr_ref.ablation.results import write_results
     from mgtr_ref.baselines import constant_velocity
     from mgtr_ref.metrics.evaluate import evaluate_predictions
     from mgtr_ref.training import write_scores
 
-    out = Path(out)
-    check_protocol(out, protocol)
     started = time.perf_counter()
     try:
         data = ensure_data(protocol, Path(data) if data is not None else None, out, workers,

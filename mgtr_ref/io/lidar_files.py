@@ -88,7 +88,14 @@ def merge_lidar_files(motion: list[Path], lidar: list[Path], out_dir: str | os.P
     names = [path.name for path in motion]
     if len(set(names)) != len(names):
         raise ValueError("--motion: two files share a name; their outputs would collide")
-    seen = {i for ids in motion_ids for i in ids}
+    first_of: dict[str, Path] = {}
+    for path, ids in zip(motion, motion_ids, strict=True):
+        for scenario_id in ids:
+            if scenario_id in first_of:
+                raise ValueError(f"{path}: scenario {scenario_id} is in {first_of[scenario_id]}"
+                                 " already (each motion scenario must be given once)")
+            first_of[scenario_id] = path
+    seen = set(first_of)
     report = MergeReport(without_lidar=[i for ids in motion_ids for i in ids if i not in where],
                          unused_lidar=sorted(set(where) - seen))
     if not allow_missing and report.without_lidar:
@@ -122,6 +129,11 @@ def split_lidar_files(files: list[Path], out_dir: str | os.PathLike) -> int:
     """Write ``out_dir/motion/NAME`` and ``out_dir/lidar/NAME`` for each file: the scenes
     without their LiDAR, and the LiDAR records alone (WOMD-LiDAR's layout). Returns the
     number of scenarios split."""
+    names = [path.name for path in files]
+    if len(set(names)) != len(names):
+        shared = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"two input files share the name {shared[0]}: their outputs "
+                         "(motion/NAME, lidar/NAME) would overwrite each other; rename one")
     out = Path(out_dir)
     count = 0
     for path in files:

@@ -17,16 +17,16 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
-import glob
 import os
 import struct
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Iterator
 
 import google_crc32c
+
+from mgtr_ref.io.atomic import publish, temporary_beside
 
 _HEADER = struct.Struct("<QI")  # length, masked crc of the length
 _FOOTER = struct.Struct("<I")  # masked crc of the data
@@ -144,7 +144,7 @@ class TFRecordWriter:
     """Write records to ``path`` atomically: a temporary file, renamed into place on success.
 
     If anything fails before ``close()``, the temporary file is removed and a file already at
-    ``path`` is left exactly as it was.
+    ``path`` is left exactly as it was (``mgtr_ref.io.atomic``).
 
         with TFRecordWriter("scenes.tfrecord") as writer:
             writer.write(payload)
@@ -153,10 +153,7 @@ class TFRecordWriter:
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.part"):
-            stale.unlink(missing_ok=True)  # left by a killed earlier write of this file
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part",
-                                   dir=self.path.parent)
+        fd, tmp, self._target = temporary_beside(self.path)    # mgtr_ref.io.atomic
         self._tmp = Path(tmp)
         self._stream = os.fdopen(fd, "wb")
         self.num_records = 0
@@ -167,10 +164,7 @@ class TFRecordWriter:
 
     def close(self) -> None:
         self._stream.close()
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(self._tmp, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
-        os.replace(self._tmp, self.path)
+        publish(self._tmp, self._target)
 
     def abort(self) -> None:
         self._stream.close()

@@ -26,8 +26,10 @@ agents, not scenes (deviations table).
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import os
 import shutil
 import time
 from pathlib import Path
@@ -39,6 +41,7 @@ from tqdm import tqdm
 
 from mgtr_ref.distributed import Group
 from mgtr_ref.inputs.sample import collate
+from mgtr_ref.io.atomic import locked_folder
 from mgtr_ref.inputs.sample_cache import SampleCache
 from mgtr_ref.metrics.config import METRICS
 from mgtr_ref.metrics.evaluate import evaluate_predictions
@@ -90,7 +93,7 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     Runs in ``mgtr_ref.runtime.deterministic()``: the CPU kernels that accumulate
     gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
     and two runs with one seed drift apart by about 1e-4 within two epochs."""
-    with deterministic():
+    with deterministic(), _one_writer(out_dir):
         run = _Run(config, data_files, out_dir, goals, device, epochs, progress, precision,
                    val_files, val_scenes, resume, checkpoint_every, cache_dir, workers,
                    scenes)
@@ -98,6 +101,14 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
         if test_files:
             run.score(test_files, test_scenes)
         return model
+
+
+def _one_writer(out_dir):
+    """The run folder's lock (``mgtr_ref.io.atomic.locked_folder``), held by the process that
+    writes it: the only one, or torchrun's rank 0."""
+    if int(os.environ.get("RANK", "0")) != 0:
+        return contextlib.nullcontext()
+    return locked_folder(out_dir, "mgtr-ref train")
 
 
 class _LossOf(torch.nn.Module):
