@@ -55,7 +55,7 @@ from mgtr_ref.cli_metrics import add_commands
 from mgtr_ref.cli_model import add_commands as add_model_commands
 from mgtr_ref.lidar_net.cli import add_command as add_pretrain_command
 from mgtr_ref.town.simulate import add_command as add_simulate_command
-from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario
+from mgtr_ref.io import RecordError, SkipReport, iter_scenarios, read_scenario, scenario_files
 from mgtr_ref.io.womd_lidar import lasers_per_frame
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, Difficulty, ObjectType, Scenario
 
@@ -122,28 +122,43 @@ def _print_summary(s: dict) -> None:
 
 
 def _info(args) -> None:
+    files = scenario_files(args.file, "FILE")
     report = SkipReport() if args.skip_corrupt else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the skip report is printed below instead
-        summaries = [scenario_summary(s) for s in iter_scenarios(args.file, report=report)]
+        summaries = [scenario_summary(s) for f in files
+                     for s in iter_scenarios(f, report=report)]
     if args.json:
         print(json.dumps(summaries, indent=2))
     else:
         for summary in summaries:
             _print_summary(summary)
-        print(f"{len(summaries)} scenario(s) in {args.file}")
+        where = files[0] if len(files) == 1 else f"{len(files)} files"
+        print(f"{len(summaries)} scenario(s) in {where}")
     if report is not None and report.skipped:
         print(f"skipped {report.num_skipped} corrupt record(s):", file=sys.stderr)
         for error in report.skipped:
             print(f"  {error}", file=sys.stderr)
 
 
+def _find_scenario(files, scenario_id: str | None) -> Scenario:
+    """The scenario with ``scenario_id`` in any of ``files``, or the first of the first."""
+    if scenario_id is None:
+        return read_scenario(files[0])
+    for path in files:
+        for scenario in iter_scenarios(path):
+            if scenario.scenario_id == scenario_id:
+                return scenario
+    raise KeyError(f"no scenario with id {scenario_id!r} in {', '.join(map(str, files))}")
+
+
 def _show(args) -> None:
     from mgtr_ref.viz import save_scenario_png
 
     check_output_file("--out", args.out)
-    refuse_overwriting_inputs({"--out": args.out}, {"FILE": args.file})
-    scenario = read_scenario(args.file, args.scenario)
+    files = scenario_files([args.file], "FILE")
+    refuse_overwriting_inputs({"--out": args.out}, {"FILE": files})
+    scenario = _find_scenario(files, args.scenario)
     if args.step is not None and not 0 <= args.step < scenario.num_steps:
         raise ValueError(f"--step {args.step}: scenario {scenario.scenario_id} has steps 0 to "
                          f"{scenario.num_steps - 1}")
@@ -154,14 +169,16 @@ def _show(args) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mgtr-ref", description="MGTR reference implementation")
     sub = parser.add_subparsers(dest="command", required=True)
-    info = sub.add_parser("info", help="summarise the scenarios of a WOMD TFRecord file")
-    info.add_argument("file")
+    info = sub.add_parser("info", help="summarise the scenarios of WOMD TFRecord files")
+    info.add_argument("file", nargs="+", help="TFRecord files, directories (their shards) or "
+                      "glob patterns, as --data takes them")
     info.add_argument("--json", action="store_true", help="print a JSON list, one object each")
     info.add_argument("--skip-corrupt", action="store_true",
                       help="skip corrupt records (listed on stderr) instead of stopping")
     info.set_defaults(run=_info)
     show = sub.add_parser("show", help="draw a scenario in bird's-eye view as a PNG")
-    show.add_argument("file")
+    show.add_argument("file", help="a TFRecord file, directory or glob pattern, as --data "
+                      "takes them")
     show.add_argument("--scenario", help="scenario id (default: the first in the file)")
     show.add_argument("--out", required=True, help="PNG file to write")
     show.add_argument("--step", type=int, help="time step to draw (default: the current one)")

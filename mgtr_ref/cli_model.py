@@ -268,7 +268,7 @@ def add_commands(sub) -> None:
     goals.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
     goals.add_argument("--k", type=positive_int, default=64,
                        help="goals per agent type (paper: 64)")
-    goals.add_argument("--seed", type=int, default=0)
+    goals.add_argument("--seed", type=nonnegative_int, default=0)
     goals.add_argument("--out", required=True, help=".npz file to write")
     goals.set_defaults(run=_goals)
     for name, run, text in (("describe", _describe, "print a preset's config and parameters"),
@@ -288,8 +288,8 @@ def add_commands(sub) -> None:
                            "all processes under torchrun")
             p.add_argument("--scenes", type=positive_int, metavar="N",
                            help="train on the first N scenes of --data only")
-            p.add_argument("--seed", type=int, help="override the preset's seed (weights, "
-                           "dropout, batch order)")
+            p.add_argument("--seed", type=nonnegative_int,
+                           help="override the preset's seed (weights, dropout, batch order)")
             p.add_argument("--goals", help="goals .npz (default: K-means on --data)")
             p.add_argument("--device", default="cpu", help="cpu or cuda")
             p.add_argument("--precision", choices=PRECISIONS, default="auto",

@@ -303,12 +303,17 @@ def test_goals_are_written_to_exactly_the_path_given(run, capsys, tmp_path):
 
 def test_a_killed_write_leaves_no_file_that_is_read(tmp_path):
     """A write killed midway leaves only a hidden .part file, which the next write of the
-    same file removes and no directory reader reads."""
+    same file removes (its writer's process is gone) and no directory reader reads."""
+    import subprocess
+    import sys
+
     from mgtr_ref.io import read_scenarios, write_scenarios
     from mgtr_ref.lidar_net.pretrain import tfrecords
 
     scenes = read_scenarios(SAMPLES)
-    stale = tmp_path / ".scenes.tfrecord.abc123.part"
+    killed = subprocess.Popen([sys.executable, "-c", "pass"])
+    killed.wait()
+    stale = tmp_path / f".scenes.tfrecord.{killed.pid}-abc123.part"
     stale.write_bytes(open(SAMPLES, "rb").read()[:1000])              # as SIGKILL leaves it
     with pytest.raises(FileNotFoundError):
         tfrecords(tmp_path)                                             # nothing to read yet
@@ -462,10 +467,13 @@ def test_predict_warns_on_a_checkpoint_of_an_unfinished_run(run, capsys, tmp_pat
     """A run killed (or still going) at epoch 1 of 150 leaves a checkpoint that says so."""
     import torch
 
+    from mgtr_ref.training.checkpoints import DIGEST, content_sha256
+
     root, data, checkpoint, _ = run
     state = torch.load(checkpoint, weights_only=True)
     assert state["finished"] and state["epoch"] == state["epochs"] == 1
     state.update(epochs=150, finished=False)
+    state[DIGEST] = content_sha256(state)              # as train writes it
     partial = tmp_path / "partial.pt"
     torch.save(state, partial)
     code, err = _run(["predict", "--checkpoint", str(partial), "--data", str(data),

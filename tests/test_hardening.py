@@ -249,3 +249,207 @@ def test_a_second_ablation_into_a_locked_folder_is_refused(tmp_path):
         with pytest.raises(ValueError, match="is writing into this folder"):
             run_ablation(PROTOCOLS["quick"], tmp_path, data=tmp_path / "none")
     assert [p.name for p in tmp_path.iterdir()] == [".lock"]      # nothing else written
+
+
+# --- which files an input names -----------------------------------------------------------
+
+def test_one_file_under_two_names_is_read_once(tmp_path):
+    """Before: ``--data F link-to-F`` trained on every scene twice."""
+    from mgtr_ref.io.womd import scenario_files
+
+    data = tmp_path / "a.tfrecord"
+    write_scenarios(data, [make_intersection_scene(0)])
+    (tmp_path / "link.tfrecord").symlink_to(data)
+    os.link(data, tmp_path / "hard.tfrecord")
+    files = scenario_files([str(data), str(tmp_path / "link.tfrecord"),
+                            str(tmp_path / "hard.tfrecord"), str(tmp_path)])
+    assert files == [data]
+
+
+def test_a_folder_gives_its_tfrecord_files_only(tmp_path):
+    from mgtr_ref.io.womd import scenario_files
+
+    for name in ("train.tfrecord-00000-of-00002", "train.tfrecord-00001-of-00002",
+                 "notes.tfrecord.bak", "x.tfrecord.txt"):
+        write_scenarios(tmp_path / name, [replace(make_intersection_scene(0),
+                                                  scenario_id=name)])
+    assert [f.name for f in scenario_files([str(tmp_path)])] == [
+        "train.tfrecord-00000-of-00002", "train.tfrecord-00001-of-00002"]
+
+
+@pytest.mark.parametrize("listing, message", [
+    ({"files": ["../outside.tfrecord"]}, "not a file of its folder"),
+    ({"files": ["/etc/hostname"]}, "not a file of its folder"),
+    (["a.tfrecord"], "a JSON object whose 'files' is a list"),
+    ({"files": "a.tfrecord"}, "a JSON object whose 'files' is a list"),
+])
+def test_a_manifest_lists_files_of_its_own_folder(tmp_path, listing, message, capsys):
+    import json
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "manifest_train.json").write_text(json.dumps(listing))
+    write_scenarios(tmp_path / "outside.tfrecord", [make_intersection_scene(0)])
+    assert main(["goals", "--data", str(tmp_path / "data"), "--k", "4",
+                 "--out", str(tmp_path / "g.npz")]) == 2
+    assert message in capsys.readouterr().err
+
+
+# --- inputs with nothing in them ----------------------------------------------------------
+
+def _scene_with_an_empty_lane():
+    scene = make_intersection_scene(0)
+    empty = replace(scene.map_features[0], polyline=np.zeros((0, 3), np.float32))
+    return replace(scene, map_features=[empty, *scene.map_features[1:]])
+
+
+def test_a_map_feature_without_points_draws_nothing(tmp_path):
+    """Before: an IndexError in predict and train."""
+    from mgtr_ref.inputs.sample import scene_samples
+    from mgtr_ref.model.mgtr import tiny
+
+    scene = _scene_with_an_empty_lane()
+    full = make_intersection_scene(0)
+    cfg = tiny().inputs
+    a, b = scene_samples(scene, cfg), scene_samples(replace(full, map_features=list(
+        full.map_features[1:])), cfg)
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x.map_points, y.map_points)   # as if the feature were absent
+    data = tmp_path / "empty-lane.tfrecord"
+    write_scenarios(data, [scene])
+    assert main(["predict", "--checkpoint", "pretrained", "--data", str(data),
+                 "--out", str(tmp_path / "p.npz")]) == 0
+
+
+def test_nothing_to_predict_is_said_in_one_line(tmp_path, capsys):
+    data = tmp_path / "no-targets.tfrecord"
+    write_scenarios(data, [replace(make_intersection_scene(0), tracks_to_predict=[])])
+    assert main(["predict", "--checkpoint", "pretrained", "--data", str(data),
+                 "--out", str(tmp_path / "p.npz")]) == 2
+    assert "has an agent to predict" in capsys.readouterr().err
+    assert main(["train", "--preset", "tiny", "--data",
+                 "data_samples/handmade_intersection.tfrecord", "--val", str(data),
+                 "--out", str(tmp_path / "run"), "--epochs", "1"]) == 2
+    assert "nothing to validate on" in capsys.readouterr().err
+
+
+# --- checkpoints --------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("tiny-run")
+    assert main(["train", "--preset", "tiny", "--data",
+                 "data_samples/handmade_intersection.tfrecord", "--out", str(run),
+                 "--epochs", "1"]) == 0
+    return run
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "tensor"])
+def test_a_malformed_checkpoint_is_one_line_everywhere(tmp_path, tiny_run, damage, capsys):
+    """Before: UnpicklingError, EOFError or TypeError tracebacks on --resume, and a
+    tensor-only ``.pt`` crashed predict."""
+    import shutil
+
+    import torch
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    last = run / "last.pt"
+    if damage == "garbage":
+        last.write_bytes(b"\x80\x04not a checkpoint at all")
+    elif damage == "truncated":
+        last.write_bytes(last.read_bytes()[: 2000])
+    else:
+        torch.save(torch.zeros(3), last)
+    data = "data_samples/handmade_intersection.tfrecord"
+    assert main(["train", "--preset", "tiny", "--data", data, "--out", str(run),
+                 "--epochs", "2", "--resume"]) == 2
+    assert main(["predict", "--checkpoint", str(last), "--data", data,
+                 "--out", str(tmp_path / "p.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("error:") == 2 and str(last) in err
+
+
+def test_a_flipped_bit_in_a_checkpoint_is_found(tmp_path, tiny_run, capsys):
+    import torch
+
+    from mgtr_ref.training import load_checkpoint
+
+    state = torch.load(tiny_run / "last.pt", weights_only=True)
+    name = next(iter(state["state_dict"]))
+    flipped = state["state_dict"][name].clone()
+    flipped.view(torch.int32).view(-1)[0] ^= 1                    # the lowest bit of a weight
+    state["state_dict"][name] = flipped
+    torch.save(state, tmp_path / "flipped.pt")
+    with pytest.raises(ValueError, match="do not match the SHA-256"):
+        load_checkpoint(tmp_path / "flipped.pt")
+    load_checkpoint(tiny_run / "last.pt")                         # the intact one loads
+
+
+def test_a_failed_training_of_the_ablation_is_one_line(tmp_path, monkeypatch, capsys):
+    """Before: a RuntimeError traceback. A protocol whose trainings cannot start (an unknown
+    preset) fails at its first run."""
+    import mgtr_ref.ablation.runner as runner
+
+    def broken(*args, **kwargs):
+        return [sys.executable, "-c", "import sys; sys.exit(3)"]
+
+    monkeypatch.setattr(runner, "_train_command", broken)
+    data = tmp_path / "data"
+    data.mkdir()
+    for split in ("train", "test"):
+        write_scenarios(data / f"{split}.tfrecord-00000-of-00001",
+                        [replace(make_intersection_scene(s), scenario_id=f"{split}-{s}")
+                         for s in range(2)])
+    assert main(["ablation", "run", "--protocol", "quick", "--data", str(data), "--out",
+                 str(tmp_path / "out"), "--rows", "baseline", "--seeds", "0", "--epochs", "1",
+                 "--train-scenes", "2", "--test-scenes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "training baseline-seed0 failed (exit 3)" in err and "Traceback" not in err
+
+
+def test_a_scenario_id_too_long_for_a_file_name_is_cached(tmp_path):
+    """Before: OSError 'File name too long' from the sample cache."""
+    from mgtr_ref.inputs.sample_cache import SampleCache
+    from mgtr_ref.model.mgtr import tiny
+
+    scene = replace(make_intersection_scene(0), scenario_id="ü" * 200 + "/x" * 100)
+    cache = SampleCache(tmp_path / "cache", tiny().inputs)
+    path, count = cache.entry(scene)
+    assert count == len(scene.tracks_to_predict) and len(Path(path).name.encode()) < 255
+
+
+def test_goals_that_are_not_numbers_are_refused(tmp_path, capsys):
+    np.savez(tmp_path / "goals.npz", goals=np.full((3, 8, 2), "x"))
+    assert main(["train", "--preset", "tiny", "--data",
+                 "data_samples/handmade_intersection.tfrecord", "--goals",
+                 str(tmp_path / "goals.npz"), "--out", str(tmp_path / "run")]) == 2
+    assert "goals of dtype <U1, expected numbers" in capsys.readouterr().err
+
+
+# --- one way to name inputs, one message per mistake --------------------------------------
+
+def test_info_and_show_take_the_file_specs_data_takes(tmp_path, capsys):
+    """Before: ``info DIR`` said 'no such TFRecord file'."""
+    assert main(["info", "data_samples/town"]) == 0
+    assert "16 scenario(s) in data_samples/town/samples.tfrecord" in capsys.readouterr().out
+    assert main(["info", "data_samples/*.tfrecord", "--json"]) == 0
+    assert main(["show", "data_samples/town", "--scenario", "samples-s7-town0002_001",
+                 "--out", str(tmp_path / "s.png")]) == 0
+    assert (tmp_path / "s.png").stat().st_size > 0
+    assert main(["info", str(tmp_path / "nothing-here")]) == 2
+
+
+@pytest.mark.parametrize("command", [
+    ["train", "--preset", "tiny", "--data", "x", "--out", "y"],
+    ["goals", "--data", "x", "--out", "y.npz"],
+    ["simulate", "--scenes", "1", "--out", "y"],
+    ["ablation", "run", "--seeds", "0"],
+])
+def test_a_negative_seed_is_refused_by_the_flag(command, capsys):
+    """Before: three different library errors, depending on the command."""
+    flag = "--seeds" if command[0] == "ablation" else "--seed"
+    with pytest.raises(SystemExit) as exit_:
+        main(command + [flag, "-1"])
+    assert exit_.value.code == 2
+    assert "must be an integer >= 0" in capsys.readouterr().err

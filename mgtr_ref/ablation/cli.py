@@ -116,7 +116,8 @@ def add_command(sub) -> None:
                    help="plan: test-set sizes to plan for (default 500 1000 2000 5000)")
     p.add_argument("--data", help="folder with train.tfrecord-* and test.tfrecord-* shards "
                    "(default: simulate them into OUT/data)")
-    p.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the protocol's)")
+    p.add_argument("--seeds", type=nonnegative_int, nargs="+",
+                   help="seeds (default: the protocol's)")
     p.add_argument("--rows", nargs="+", choices=ABLATION_ROWS,
                    help="rows of Table III, in order (default: all four)")
     p.add_argument("--parallel", type=_parallel, default="auto", metavar="auto|N",

@@ -57,6 +57,11 @@ def _write_json(path: Path, value) -> None:
         fh.write((json.dumps(value, indent=1, allow_nan=False) + "\n").encode())
 
 
+class TrainingFailed(ValueError):
+    """A training of the ablation exited with an error: said in one line (its command and
+    where its output went), as the command line says a user's mistake."""
+
+
 def check_protocol(out: Path, protocol: Protocol) -> None:
     """Record the protocol in ``out``, or refuse one that differs from the recorded one."""
     path = out / "protocol.json"
@@ -335,7 +340,8 @@ def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cac
         trainings.stop()
         raise
     if trainings.failed:
-        raise RuntimeError("; ".join(trainings.failed))
+        raise TrainingFailed("; ".join(trainings.failed) + "; the runs that finished are kept, "
+                             "and the same command resumes the rest once this is fixed")
 
 
 def run_ablation(protocol: Protocol, out, data=None, rows=ABLATION_ROWS, device: str = "cpu",

@@ -83,7 +83,10 @@ def _type_index(feature) -> int:
 
 
 def resample(points: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
-    """(N, 3) polyline -> (M, 3) points every ``spacing`` metres along it (ends kept)."""
+    """(N, 3) polyline -> (M, 3) points every ``spacing`` metres along it (ends kept); no
+    points for none."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
     if closed and len(points) > 2:
         points = np.concatenate([points, points[:1]])
     seg = np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1)                 # (N-1,)
@@ -128,6 +131,8 @@ def map_polylines(scenario: Scenario, config: InputConfig) -> MapPolylines:
     for feature in scenario.map_features:  # a few hundred features per scene
         closed = isinstance(feature, (Crosswalk, SpeedBump, Driveway))
         pts = resample(feature_points(feature), config.map_point_spacing, closed)
+        if not len(pts):        # a feature without points (WOMD allows it) draws nothing
+            continue
         speed = getattr(feature, "speed_limit_mph", 0.0) * MPH_TO_MPS
         feats = point_features(pts, _type_index(feature), speed, signals.get(feature.id, 0))
         for g, n in enumerate(config.map_polyline_points):

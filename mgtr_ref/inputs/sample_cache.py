@@ -77,8 +77,11 @@ class SampleCache:
         self.directory.mkdir(parents=True, exist_ok=True)
 
     def path(self, scenario: Scenario, shared: dict | None = None) -> Path:
-        """``<id>-<content digest>.zip`` of ``scenario`` (``shared``: as in ``entry``)."""
-        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scenario.scenario_id)
+        """``<id>-<content digest>.zip`` of ``scenario`` (``shared``: as in ``entry``): the id
+        with anything but ASCII letters, digits, ``-`` and ``_`` replaced, cut to 100
+        characters (the digest keeps entries apart), so any id makes a valid file name."""
+        safe = "".join(c if (c.isascii() and c.isalnum()) or c in "-_" else "_"
+                       for c in scenario.scenario_id)[:100]
         digest = _shared({} if shared is None else shared, ("digest",), content_digest,
                          scenario)
         return self.directory / f"{safe}-{digest}.zip"

@@ -10,6 +10,7 @@ from __future__ import annotations
 import glob
 import json
 import os
+import re
 from pathlib import Path
 from typing import Iterable, Iterator, Literal
 
@@ -62,34 +63,69 @@ def _visible_shards(paths) -> list[Path]:
                   and not p.name.endswith(".part"))
 
 
+# A folder's TFRecord files: NAME.tfrecord, NAME.tfrecords or shards NAME.tfrecord-00000-of-00007
+# (not notes.tfrecord.bak).
+TFRECORD_NAME = re.compile(r".+\.tfrecords?(-\d+-of-\d+)?")
+
+
+def _manifest_files(manifest: Path) -> list[Path]:
+    """The files a ``simulate`` manifest lists, each a plain name in the manifest's folder."""
+    try:
+        listing = json.loads(manifest.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{manifest}: not a JSON manifest ({error})") from None
+    files = listing.get("files") if isinstance(listing, dict) else None
+    if not isinstance(files, list) or not all(isinstance(n, str) for n in files):
+        raise ValueError(f"{manifest}: a manifest is a JSON object whose 'files' is a list of "
+                         "file names")
+    for name in files:
+        if Path(name).name != name or name in ("", ".", "..") or name.startswith("."):
+            raise ValueError(f"{manifest}: lists {name!r}, which is not a file of its folder "
+                             "(a manifest names the files beside it)")
+    return [manifest.parent / name for name in files]
+
+
+def _file_key(path: Path) -> tuple[int, int]:
+    """One key per file, whatever name or link reaches it."""
+    stat = path.stat()
+    return stat.st_dev, stat.st_ino
+
+
 def scenario_files(args: Iterable[str | os.PathLike], flag: str = "--data") -> list[Path]:
     """The TFRecord files that command-line inputs name, in order, each once.
 
     Each input is a file; a directory (a ``mgtr-ref simulate`` folder gives the files its
     manifests list; any other gives its ``*.tfrecord*`` files); or a glob pattern
     (``"shards/training.tfrecord-*"``). Hidden files and ``*.part`` files are never taken.
-    An input that names nothing is a ``FileNotFoundError`` naming ``flag`` and the input."""
+    A file reached twice (two names, a symlink, a hard link) is taken once, under its first
+    name. An input that names nothing is a ``FileNotFoundError`` naming ``flag`` and the
+    input."""
     out: list[Path] = []
+    seen: set[tuple[int, int]] = set()
     for arg in args:
         path = Path(arg)
         if path.is_file():
             found = [path]
         elif path.is_dir():
             manifests = sorted(path.glob("manifest_*.json"))
-            listed = [path / name for m in manifests
-                      for name in json.loads(m.read_text()).get("files", [])]
+            listed = [f for m in manifests for f in _manifest_files(m)]
             missing = [str(f) for f in listed if not f.exists()]
             if missing:
                 raise FileNotFoundError(f"{flag} {path}: its manifest lists {missing[0]}, which "
                                         "is missing (an interrupted copy?)")
-            found = listed or _visible_shards(path.glob("*.tfrecord*"))
+            found = listed or _visible_shards(p for p in path.iterdir()
+                                              if TFRECORD_NAME.fullmatch(p.name))
         elif glob.has_magic(str(arg)):
             found = _visible_shards(Path(p) for p in glob.glob(str(arg)))
         else:
             raise FileNotFoundError(f"{flag} {arg}: no such file or directory")
         if not found:
             raise FileNotFoundError(f"{flag} {arg}: no TFRecord files there")
-        out += [f for f in found if f not in out]
+        for f in found:
+            key = _file_key(f)
+            if key not in seen:
+                seen.add(key)
+                out.append(f)
     return out
 
 

@@ -16,7 +16,8 @@ import os
 import sys
 from pathlib import Path
 
-from mgtr_ref.cli_checks import positive_float, positive_int, refuse_overwriting_inputs
+from mgtr_ref.cli_checks import (nonnegative_int, positive_float, positive_int,
+                                 refuse_overwriting_inputs)
 
 
 def add_command(sub) -> None:
@@ -29,7 +30,8 @@ def add_command(sub) -> None:
                    help="passes over the training sweeps (default 12)")
     p.add_argument("--batch", type=positive_int, help="sweeps per step (default 4)")
     p.add_argument("--lr", type=positive_float, help="AdamW learning rate (default 3e-3)")
-    p.add_argument("--seed", type=int, help="seed of weights, order and augmentation (0)")
+    p.add_argument("--seed", type=nonnegative_int,
+                   help="seed of weights, order and augmentation (0)")
     p.add_argument("--out", required=True, help="checkpoint to write (+ .json report)")
     p.set_defaults(run=_run)
 

@@ -100,6 +100,8 @@ def load_goals(path) -> np.ndarray:
     if "goals" not in arrays:
         raise ValueError(f"{path}: not a goals file (no 'goals' array)")
     goals = arrays["goals"]
+    if goals.dtype.kind not in "fiu":
+        raise ValueError(f"{path}: goals of dtype {goals.dtype}, expected numbers")
     if goals.ndim != 3 or goals.shape[0] != 3 or goals.shape[2] != 2:
         raise ValueError(f"{path}: goals shape {goals.shape}, expected (3, K, 2)")
     if not np.isfinite(goals).all():

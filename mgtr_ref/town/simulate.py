@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtr_ref.cli_checks import positive_int
+from mgtr_ref.cli_checks import nonnegative_int, positive_int
 from mgtr_ref.io.womd_lidar import encode_frames
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
@@ -278,7 +278,7 @@ def add_command(sub) -> None:
     p = sub.add_parser("simulate", help="simulate sample-town scenes (SUMO traffic + LiDAR)")
     p.add_argument("--scenes", type=positive_int, default=24,
                    help="scenes to write (one split)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--split", default="train", help="split name: train, val, test, samples")
     p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
     p.add_argument("--workers", type=positive_int, default=2, help="parallel worker processes")

@@ -188,6 +188,10 @@ class _Run:
         self.val = None
         if val_files:
             self.val = self._scenes_and_samples(val_files, val_scenes, "validation")
+            if not self.val[0]:
+                raise ValueError(f"--val {', '.join(map(str, val_files))}: no agents to "
+                                 "predict in its scenes (no tracks_to_predict), nothing to "
+                                 "validate on")
             self.say(f"validation: {len(self.val[1])} scene(s), {len(self.val[0])} agent(s)")
         return endpoints
 

@@ -58,9 +58,13 @@ def concatenate_predictions(parts: list[Predictions | None]) -> Predictions | No
 def predict_scenarios(model: MGTR, scenarios, batch_size: int = 16,
                       precision: str = "fp32") -> Predictions:
     """6 world-frame trajectories per agent to predict of every scenario, with probabilities
-    (``precision`` as in ``train``)."""
+    (``precision`` as in ``train``). A ``ValueError`` if no scenario has an agent to
+    predict."""
     cfg = model.config.inputs
     samples = [s for scenario in scenarios for s in scene_samples(scenario, cfg)]
+    if not samples:
+        raise ValueError(f"none of the {len(scenarios)} scenario(s) has an agent to predict "
+                         "(their tracks_to_predict are empty)")
     return predict_samples(model, samples, batch_size, precision)
 
 
