@@ -143,6 +143,10 @@ def _train(args) -> None:
     if goals is not None and goals.shape[1] != wanted:
         raise ValueError(f"--goals {args.goals}: {goals.shape[1]} goals per type, the "
                          f"--preset {args.preset} model needs K = {wanted}")
+    if args.resume:     # checked before any preprocessing: a run of this configuration
+        from mgtr_ref.training.checkpoints import resume_state
+
+        resume_state(out / "last.pt", "cpu", _config(args))
     model = train(_config(args), args.data, out, goals=goals, device=args.device,
                   epochs=args.epochs, precision=args.precision, val_files=args.val,
                   val_scenes=args.val_scenes, resume=args.resume,

@@ -43,11 +43,18 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _omp_threads() -> int | None:
+    """``OMP_NUM_THREADS`` as a positive int, or None where it is unset or not one."""
+    value = os.environ.get("OMP_NUM_THREADS", "").strip()
+    return int(value) if value.isdigit() and int(value) > 0 else None
+
+
 def configure_threads(threads: int | None = None) -> int:
-    """Set torch's intra-op threads (default: the available cores, shared out among the
-    processes torchrun starts on this machine, ``LOCAL_WORLD_SIZE``); warn if the cores are
-    busy. Returns the number of threads set."""
-    n = threads or max(1, available_cores() // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    """Set torch's intra-op threads: ``threads``, else ``OMP_NUM_THREADS`` where the user set
+    it, else the available cores, shared out among the processes torchrun starts on this
+    machine (``LOCAL_WORLD_SIZE``); warn if the cores are busy. Returns the number set."""
+    n = threads or _omp_threads() or max(
+        1, available_cores() // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
     torch.set_num_threads(n)
     try:
         load = os.getloadavg()[0]

@@ -3,6 +3,7 @@ ours, writers that do not tear each other's files, inputs refused where a cast w
 them. Each test reproduces a defect found by trying the commands as a careless user or an
 attacker would, and failed before its fix."""
 import multiprocessing
+import zlib
 import os
 import subprocess
 import sys
@@ -453,3 +454,115 @@ def test_a_negative_seed_is_refused_by_the_flag(command, capsys):
         main(command + [flag, "-1"])
     assert exit_.value.code == 2
     assert "must be an integer >= 0" in capsys.readouterr().err
+
+
+# --- decoded sizes ------------------------------------------------------------------------
+
+def _crafted_range_image(shape, runs) -> bytes:
+    from mgtr_ref.io.womd_schema import DeltaEncodedDataProto
+
+    message = DeltaEncodedDataProto()
+    message.metadata.shape.extend(shape)
+    message.metadata.quant_precision.extend([0.001] * shape[2])
+    message.mask.extend(runs)
+    return zlib.compress(message.SerializeToString())
+
+
+def _zlib_bomb(megabytes: int) -> bytes:
+    deflate = zlib.compressobj(9)
+    chunk = bytes(1 << 20)
+    return b"".join(deflate.compress(chunk) for _ in range(megabytes)) + deflate.flush()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: _crafted_range_image([20000, 20000, 4], [20000 * 20000 * 4]),
+     "larger than a range image"),
+    (lambda: _zlib_bomb(400), "inflates to more than"),
+])
+def test_a_range_image_that_declares_too_much_is_refused_before_allocating(
+        make, message, town_scene, tmp_path, capsys):
+    """Before: a 0.42 MB record declaring 20000 x 20000 x 4 drove ``info`` to 22.4 GB; a
+    2 MB zlib bomb peaked at 3.4 GB."""
+    import resource
+
+    from mgtr_ref.io import encode_scenario
+    from mgtr_ref.io.tfrecord import TFRecordWriter
+    from mgtr_ref.io.womd_lidar import parse_frame
+    from mgtr_ref.io.womd_schema import ScenarioProto
+
+    msg = ScenarioProto.FromString(encode_scenario(town_scene))
+    frame = parse_frame(msg.compressed_frame_laser_data[10], "f")
+    frame.lasers[0].ri_return1.range_image_delta_compressed = make()
+    msg.compressed_frame_laser_data[10] = frame.SerializeToString()
+    path = tmp_path / "crafted.tfrecord"
+    with TFRecordWriter(path) as writer:
+        writer.write(msg.SerializeToString())
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss            # KiB
+    assert main(["info", str(path)]) == 2
+    grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    err = capsys.readouterr().err
+    assert message in err and str(path) in err and "record 0" in err
+    assert "compressed_frame_laser_data[10].lasers[0] (TOP).ri_return1" in err
+    assert grown < 400_000                                                # < 0.4 GB
+
+
+def test_a_nan_loss_names_the_step_and_the_term(tmp_path, monkeypatch, capsys):
+    """Before: 'Out of range float values are not JSON compliant' from the run log."""
+    from mgtr_ref.model.mgtr import MGTR
+
+    real = MGTR.loss
+    calls = []
+
+    def poisoned(self, batch):
+        parts = real(self, batch)
+        calls.append(1)
+        if len(calls) == 2:
+            parts = {**parts, "gmm": parts["gmm"] * float("nan")}
+            parts["total"] = parts["total"] + parts["gmm"]
+        return parts
+
+    monkeypatch.setattr(MGTR, "loss", poisoned)
+    assert main(["train", "--preset", "tiny", "--data",
+                 "data_samples/handmade_intersection.tfrecord", "--out", str(tmp_path / "r"),
+                 "--epochs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "the training loss is nan at step 2 (epoch 1)" in err and "gmm = nan" in err
+
+
+def test_resume_into_the_wrong_folder_fails_before_any_work(tmp_path, tiny_run, capsys,
+                                                            monkeypatch):
+    """Before: the mistake surfaced only after every scene was preprocessed."""
+    import mgtr_ref.training.loop as loop
+
+    def never(*args, **kwargs):
+        raise AssertionError("preprocessing started")
+
+    monkeypatch.setattr(loop, "prepare", never)
+    data = "data_samples/handmade_intersection.tfrecord"
+    (tmp_path / "empty").mkdir()
+    assert main(["train", "--preset", "tiny", "--data", data, "--out", str(tmp_path / "empty"),
+                 "--resume"]) == 2
+    assert "does not exist (nothing to resume)" in capsys.readouterr().err
+    assert main(["train", "--preset", "small", "--data", data, "--out", str(tiny_run),
+                 "--resume"]) == 2
+    assert "trained with another configuration" in capsys.readouterr().err
+
+
+def test_simulate_refuses_a_split_name_that_is_a_path(capsys):
+    with pytest.raises(SystemExit):
+        main(["simulate", "--scenes", "1", "--split", "a/b", "--out", "x"])
+    assert "must be letters, digits, _ and -" in capsys.readouterr().err
+
+
+def test_torch_threads_follow_omp_num_threads(monkeypatch):
+    import torch
+
+    from mgtr_ref.runtime import configure_threads
+
+    before = torch.get_num_threads()
+    try:
+        monkeypatch.setenv("OMP_NUM_THREADS", "1")
+        assert configure_threads() == 1 == torch.get_num_threads()
+        assert configure_threads(2) == 2                          # --threads wins
+    finally:
+        torch.set_num_threads(before)

@@ -58,20 +58,34 @@ POSE_CHANNELS = ("roll", "pitch", "yaw", "x", "y", "z")
 RANGE_IMAGE_PRECISION = (2.0 ** -10, 2.0 ** -10, 2.0 ** -10, 1.0)
 POSE_PRECISION = (2.0 ** -20, 2.0 ** -20, 2.0 ** -20, 2.0 ** -13, 2.0 ** -13, 2.0 ** -13)
 NOT_IN_NO_LABEL_ZONE = -1.0  # WOMD's value of the fourth channel for an ordinary return
+# What one range image may declare, with room above WOMD-LiDAR's largest (the top laser:
+# 64 beams x 2,650 firings, 4 channels; its pixel poses 6) and our simulated sweeps (32 x 1,024):
+# a crafted record cannot make a reader allocate more than about 70 MB for one image.
+MAX_BEAMS, MAX_FIRINGS, MAX_CHANNELS = 256, 4096, 8
+MAX_VALUES = MAX_BEAMS * MAX_FIRINGS * MAX_CHANNELS
+# A serialized DeltaEncodedData holds at most one residual varint (<= 10 bytes) and one mask
+# run (<= 10 bytes) per value, with their field tags, and its metadata: what zlib may inflate.
+MAX_INFLATED = 22 * MAX_VALUES + 4096
 
 
 # ----------------------------------------------------------------------------- delta codec
 def decompress(blob: bytes, where: str = "range image") -> np.ndarray:
     """(H, W, C) float64 range image from ``zlib(DeltaEncodedData)`` bytes.
 
-    Raises ``FieldError`` naming ``where`` for bytes that are not a delta-encoded image."""
+    Raises ``FieldError`` naming ``where`` for bytes that are not a delta-encoded image, or
+    that declare or inflate to more than a range image holds (``MAX_BEAMS`` x
+    ``MAX_FIRINGS`` x ``MAX_CHANNELS``), before any large allocation."""
     try:
-        message = DeltaEncodedDataProto.FromString(zlib.decompress(blob))
+        message = DeltaEncodedDataProto.FromString(_inflate(blob, where))
     except (zlib.error, DecodeError) as error:
         raise FieldError(where, f"not a zlib-compressed DeltaEncodedData ({error})") from None
     shape = tuple(int(d) for d in message.metadata.shape)
     if len(shape) != 3 or min(shape) < 1:
         raise FieldError(where, f"metadata.shape is {list(shape)}, expected [H, W, C]")
+    if shape[0] > MAX_BEAMS or shape[1] > MAX_FIRINGS or shape[2] > MAX_CHANNELS:
+        raise FieldError(where, f"metadata.shape is {list(shape)}, larger than a range image "
+                                f"holds ({MAX_BEAMS} beams, {MAX_FIRINGS} firings, "
+                                f"{MAX_CHANNELS} channels at most)")
     precision = np.array(message.metadata.quant_precision, np.float32).astype(np.float64)
     if len(precision) != shape[2]:
         raise FieldError(where, f"{len(precision)} quant_precision values for "
@@ -90,6 +104,19 @@ def decompress(blob: bytes, where: str = "range image") -> np.ndarray:
     flat[nonzero] = np.cumsum(residual)
     image = flat.reshape(shape[2], shape[0], shape[1]).transpose(1, 2, 0)   # (H, W, C)
     return image.astype(np.float64) * precision
+
+
+def _inflate(blob: bytes, where: str) -> bytes:
+    """``zlib.decompress(blob)``, stopped at ``MAX_INFLATED`` bytes (a zlib bomb is refused
+    with ``FieldError`` instead of filling the memory)."""
+    inflater = zlib.decompressobj()
+    data = inflater.decompress(blob, MAX_INFLATED)
+    if inflater.unconsumed_tail:
+        raise FieldError(where, f"inflates to more than {MAX_INFLATED:,} bytes, more than a "
+                                "range image holds")
+    if not inflater.eof:
+        raise zlib.error("incomplete or truncated stream")
+    return data
 
 
 def compress(image: np.ndarray, precision) -> bytes:

@@ -65,9 +65,11 @@ def _kmeans(points: np.ndarray, k: int, seed: int) -> np.ndarray:
 def compute_goals(endpoints: dict[int, np.ndarray], k: int, seed: int = 0) -> np.ndarray:
     """(3, K, 2) float32 goals for vehicle, pedestrian, cyclist (module docstring)."""
     pooled = np.concatenate([endpoints[int(t)] for t in GOAL_TYPES])
-    if len(np.unique(pooled, axis=0)) < k:
-        raise ValueError(f"only {len(pooled)} ground-truth endpoints in the data, fewer than "
-                         f"K = {k} goals: use more scenes or a smaller K")
+    distinct = len(np.unique(pooled, axis=0))
+    if distinct < k:
+        raise ValueError(f"only {distinct} distinct ground-truth endpoints in the data (of "
+                         f"{len(pooled)}), fewer than K = {k} goals: use more scenes or a "
+                         "smaller K")
     goals = []
     for t in GOAL_TYPES:
         pts = endpoints[int(t)]
@@ -75,8 +77,9 @@ def compute_goals(endpoints: dict[int, np.ndarray], k: int, seed: int = 0) -> np
         if len(own) >= k:
             goals.append(_kmeans(pts, k, seed))
             continue
-        warnings.warn(f"{ObjectType(t).name.lower()}: {len(pts)} endpoints for K = {k} goals; "
-                      "filling with K-means centres of all types' endpoints", stacklevel=2)
+        warnings.warn(f"{ObjectType(t).name.lower()}: {len(own)} distinct endpoints for K = "
+                      f"{k} goals; filling with K-means centres of all types' endpoints",
+                      stacklevel=2)
         centres = _kmeans(pooled, k, seed)                                 # (K, 2)
         gap = np.linalg.norm(centres[:, None] - own[None], axis=-1).min(1) if len(own) else \
             np.ones(k)

@@ -17,6 +17,7 @@ Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviat
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -273,13 +274,22 @@ class _ShardWriter:
 LAPTOP_SPLITS = {"train": 4000, "val": 500, "test": 500}
 
 
+def split_name(text: str) -> str:
+    """argparse type: a split name is letters, digits, ``_`` and ``-`` (it names files)."""
+    if not text or not all(c.isascii() and (c.isalnum() or c in "_-") for c in text):
+        raise argparse.ArgumentTypeError(f"must be letters, digits, _ and - (it names the "
+                                         f"split's files), got {text!r}")
+    return text
+
+
 def add_command(sub) -> None:
     """Register ``mgtr-ref simulate`` on an argparse subparsers object."""
     p = sub.add_parser("simulate", help="simulate sample-town scenes (SUMO traffic + LiDAR)")
     p.add_argument("--scenes", type=positive_int, default=24,
                    help="scenes to write (one split)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.add_argument("--split", default="train", help="split name: train, val, test, samples")
+    p.add_argument("--split", default="train", type=split_name,
+                   help="split name: train, val, test, samples")
     p.add_argument("--preset", choices=["laptop"], help="write the laptop train/val/test splits")
     p.add_argument("--workers", type=positive_int, default=2, help="parallel worker processes")
     p.add_argument("--lidar-frames", type=int, choices=(1, 11), default=1,

@@ -111,6 +111,10 @@ def _one_writer(out_dir):
     return locked_folder(out_dir, "mgtr-ref train")
 
 
+class NonFiniteLoss(ValueError):
+    """The training loss became NaN or infinite (said in one line by the command line)."""
+
+
 class _LossOf(torch.nn.Module):
     """``model.loss`` as a module's forward, so that DistributedDataParallel can wrap it."""
 
@@ -270,11 +274,26 @@ class _Run:
         (``mgtr_ref.distributed``; 1 in a single process)."""
         with autocast(self.chosen, self.device):
             loss = self.loss_of(batch)
+        terms = {key: float(value.detach()) for key, value in loss.items()}
+        self._check_finite(terms)
         self.opt.zero_grad()
         (loss["total"] * weight if weight != 1.0 else loss["total"]).backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.train.grad_clip)
         self.opt.step()
-        return {key: float(value.detach()) for key, value in loss.items()}
+        return terms
+
+    def _check_finite(self, terms: dict[str, float]) -> None:
+        """Stop before a non-finite loss reaches the weights, naming the step and the terms
+        (every process of torchrun stops together)."""
+        bad = 0.0 if math.isfinite(terms["total"]) else 1.0
+        if self.group.world > 1:
+            bad = self.group.sum({"bad": bad})["bad"]
+        if bad:
+            parts = ", ".join(f"{k} = {v:.4g}" for k, v in terms.items() if k != "total")
+            raise NonFiniteLoss(f"the training loss is {terms['total']} at step "
+                                f"{self.step + 1} (epoch {self.epoch + 1}): {parts}; the "
+                                "weights were not updated with it, and last.pt holds the "
+                                "last finished epoch (a lower learning rate, or fp32?)")
 
     def _train_record(self, rate) -> dict:
         """Epochs done, steps done, learning rate, this epoch's mean loss terms (over all
