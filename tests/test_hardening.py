@@ -566,3 +566,47 @@ def test_torch_threads_follow_omp_num_threads(monkeypatch):
         assert configure_threads(2) == 2                          # --threads wins
     finally:
         torch.set_num_threads(before)
+
+
+# --- simulate's swap ----------------------------------------------------------------------
+
+def test_a_kill_during_simulates_swap_is_refused_by_readers_and_completed_by_a_rerun(
+        tmp_path, monkeypatch, capsys):
+    """Before: a kill after the old manifest was removed left shards with no manifest, read
+    by globbing, and a rerun refused the folder until files were deleted by hand."""
+    import mgtr_ref.town.simulate as sim
+    from mgtr_ref.io import read_scenarios
+    from mgtr_ref.io.womd import scenario_files
+
+    config = sim.SimulationConfig(scenes_per_town=2, scenes_per_shard=1)
+    sim.simulate(tmp_path, 2, seed=0, split="test", config=config, progress=False)
+    old = [s.scenario_id for f in scenario_files([tmp_path]) for s in read_scenarios(f)]
+    real_replace, real_swap = os.replace, sim._swap_in
+
+    def swap_killed_midway(*args):
+        moved = []
+
+        def replace(src, dst):          # the journal, then one shard; then the process dies
+            if len(moved) == 2:
+                raise SystemExit("killed")
+            moved.append(dst)
+            real_replace(src, dst)
+
+        monkeypatch.setattr(os, "replace", replace)
+        try:
+            real_swap(*args)
+        finally:
+            monkeypatch.setattr(os, "replace", real_replace)
+
+    monkeypatch.setattr(sim, "_swap_in", swap_killed_midway)
+    with pytest.raises(SystemExit):
+        sim.simulate(tmp_path, 2, seed=1, split="test", config=config, progress=False)
+    monkeypatch.undo()
+    assert sim.swap_journal(tmp_path, "test").exists()
+    with pytest.raises(ValueError, match="stopped while it swapped in its split 'test'"):
+        scenario_files([tmp_path])
+    with pytest.warns(UserWarning, match="completed the swap of split 'test'"):
+        sim.simulate(tmp_path, 2, seed=1, split="test", config=config, progress=False)
+    new = [s.scenario_id for f in scenario_files([tmp_path]) for s in read_scenarios(f)]
+    assert len(new) == 2 and not set(new) & set(old)
+    assert not list(tmp_path.glob(".simulate-*"))

@@ -107,6 +107,12 @@ def scenario_files(args: Iterable[str | os.PathLike], flag: str = "--data") -> l
         if path.is_file():
             found = [path]
         elif path.is_dir():
+            for journal in sorted(path.glob(".simulate-*.swap.json")):
+                split = journal.name[len(".simulate-"): -len(".swap.json")]
+                raise ValueError(f"{flag} {path}: a simulate run was stopped while it swapped "
+                                 f"in its split {split!r}, so the folder holds a mix of two "
+                                 f"splits; run mgtr-ref simulate --out {path} --split {split} "
+                                 "again: it completes the swap first")
             manifests = sorted(path.glob("manifest_*.json"))
             listed = [f for m in manifests for f in _manifest_files(m)]
             missing = [str(f) for f in listed if not f.exists()]

@@ -23,6 +23,7 @@ import os
 import shutil
 import tempfile
 import time
+import warnings
 from collections import Counter, deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
@@ -144,14 +145,19 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
     Shards are written as soon as they are full, so memory holds one shard and the towns in
     flight, never the whole split. The split is written into a hidden temporary folder
     (``.simulate-<split>-*.part``) and swapped in when complete, replacing that split's old
-    shards and manifest (other splits are untouched): a killed or failed run leaves the old
-    split as it was, and a later run removes the leftover folder. The manifest lists the
+    shards and manifest (other splits are untouched). A killed or failed run leaves the old
+    split as it was, and a later run removes the leftover folder; the swap itself goes by a
+    journal (``_swap_in``), so a kill during it leaves a folder that readers refuse with a
+    clear message and that the next run of ``simulate`` completes. The manifest lists the
     shard files (``files``); readers of a simulated folder read exactly those.
     Scenario ids are ``<split>-s<seed>-town<NNNN>_<KKK>``: unique across splits and seeds.
     """
     config = config or SimulationConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if finish_swap(out, split):
+        warnings.warn(f"{out}: completed the swap of split {split!r} that an interrupted run "
+                      "had started", stacklevel=2)
     _refuse_foreign_shards(out, split)
     for stale in out.glob(f".simulate-{split}-*.part"):  # a killed earlier run of this split
         shutil.rmtree(stale, ignore_errors=True)
@@ -160,7 +166,8 @@ def simulate(out_dir, scenes: int, seed: int, split: str = "train", workers: int
         manifest = _simulate_into(work, scenes, seed, split, workers, config, progress)
         _swap_in(work, out, split, manifest)
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if not swap_journal(out, split).exists():   # else finish_swap still needs it
+            shutil.rmtree(work, ignore_errors=True)
     return manifest
 
 
@@ -177,18 +184,48 @@ def _refuse_foreign_shards(out: Path, split: str) -> None:
                          f"rerun would replace them; choose another folder or remove them")
 
 
+def swap_journal(out: Path, split: str) -> Path:
+    """The file that says a swap of ``split`` into ``out`` is under way (``_swap_in``)."""
+    return out / f".simulate-{split}.swap.json"
+
+
 def _swap_in(work: Path, out: Path, split: str, manifest: dict) -> None:
     """Replace the split's old shards and manifest in ``out`` by the finished ones in
-    ``work``: the old manifest goes first and the new one comes last, so a directory with a
-    manifest always holds exactly the files it lists."""
+    ``work``. The journal is written first, atomically (the commit point: before it, the old
+    split is whole; after it, the new one is whole in ``work`` and ``out`` together); then the
+    files move and the journal goes last. A kill in between leaves the journal, which readers
+    refuse (``mgtr_ref.io.womd.scenario_files``) and ``finish_swap`` completes."""
+    from mgtr_ref.utils import atomic_file
+
     old = out / f"manifest_{split}.json"
-    if old.exists():
-        old.unlink()
-    for shard in out.glob(f"{split}.tfrecord-*"):
-        shard.unlink()
-    for name in manifest["files"]:
-        os.replace(work / name, out / name)
-    os.replace(work / old.name, old)
+    old_files = json.loads(old.read_text()).get("files", []) if old.exists() else []
+    plan = {"work": work.name, "files": manifest["files"], "old": old_files}
+    with atomic_file(swap_journal(out, split)) as fh:
+        fh.write(json.dumps(plan).encode())
+    finish_swap(out, split)
+
+
+def finish_swap(out: Path, split: str) -> bool:
+    """Complete the swap that ``out``'s journal for ``split`` describes, if there is one
+    (each step may be repeated: a kill during this too is completed later); True if there
+    was one."""
+    journal = swap_journal(out, split)
+    if not journal.exists():
+        return False
+    plan = json.loads(journal.read_text())
+    work, new = out / plan["work"], set(plan["files"])
+    for name in plan["old"]:
+        if name not in new:
+            (out / name).unlink(missing_ok=True)
+    for name in plan["files"]:
+        if (work / name).exists():
+            os.replace(work / name, out / name)
+    manifest = work / f"manifest_{split}.json"
+    if manifest.exists():
+        os.replace(manifest, out / manifest.name)
+    journal.unlink()
+    shutil.rmtree(work, ignore_errors=True)
+    return True
 
 
 def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
