@@ -610,3 +610,28 @@ def test_a_kill_during_simulates_swap_is_refused_by_readers_and_completed_by_a_r
     new = [s.scenario_id for f in scenario_files([tmp_path]) for s in read_scenarios(f)]
     assert len(new) == 2 and not set(new) & set(old)
     assert not list(tmp_path.glob(".simulate-*"))
+
+
+def test_ctrl_c_of_simulate_is_one_line_and_stops_its_workers(tmp_path):
+    """Before: every worker printed a KeyboardInterrupt traceback of its own. Ctrl-C in a
+    terminal reaches the whole process group, as os.killpg does here."""
+    import signal
+    import time
+
+    out = tmp_path / "town"
+    proc = subprocess.Popen([sys.executable, "-m", "mgtr_ref.cli", "simulate", "--scenes",
+                             "400", "--scenes-per-town", "2", "--workers", "2", "--out",
+                             str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not any(out.glob(".simulate-train-*.part")):        # the split has begun
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    time.sleep(3.0)                                               # towns in the workers
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "mgtr-ref simulate: interrupted" in err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert not list(out.glob(".simulate-*"))                # the temporary split is gone

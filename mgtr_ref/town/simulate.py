@@ -18,10 +18,13 @@ Deviations from the paper: simulated scenes instead of WOMD-LiDAR (``book/deviat
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import warnings
 from collections import Counter, deque
@@ -228,6 +231,31 @@ def finish_swap(out: Path, split: str) -> bool:
     return True
 
 
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Around ``submit``, which may start a worker: Ctrl-C reaches every process of the
+    terminal's group, and the main process alone should handle it (it stops the workers), so
+    a worker is started with SIGINT ignored, which it keeps from its first instruction (a
+    process that starts with SIGINT ignored gets no KeyboardInterrupt handler). Only in the
+    main thread, where signal handlers can be set."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the towns not started and end the workers now: the towns in flight are lost,
+    and the split's temporary folder is removed (``simulate``)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()        # ProcessPoolExecutor has no public way to stop a worker
+
+
 def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
                    config: SimulationConfig, progress: bool) -> dict:
     """``simulate`` into the (empty, temporary) directory ``out``."""
@@ -238,30 +266,37 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
     shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        # Towns in flight: 2 per worker (so that no worker waits for another), and never more
-        # than the scenes still missing need, so that no worker simulates a town for nothing.
-        pending: deque = deque()
-        submitted = 0
-        while shards.written < scenes:  # results in town order: deterministic
-            while (submitted < len(seeds) and len(pending) < 2 * max(workers, 1)
-                   and shards.written + len(pending) * config.scenes_per_town < scenes):
-                pending.append(pool.submit(_town_job, (submitted, seeds[submitted], config)))
-                submitted += 1
-            if not pending:
-                break
-            _, spec, town, error = pending.popleft().result()
-            if error:  # listed in the manifest, and said on stderr
-                skipped.append({**spec, "error": error})
-                tqdm.write(f"{spec['name']}: skipped: {error}")
-                continue
-            take = town[: scenes - shards.written]
-            for scene in take:  # unique across splits and seeds (the cache keys on content)
-                scene.scenario_id = f"{split}-s{seed}-{scene.scenario_id}"
-            shards.add(take)
-            towns.append({**spec, "scenes": len(take)})
-            bar.update(len(take))
-        for future in pending:  # towns not needed after all (another came back short)
-            future.cancel()
+        try:
+            # Towns in flight: 2 per worker (so that no worker waits for another), and never more
+            # than the scenes still missing need, so that no worker simulates a town for nothing.
+            pending: deque = deque()
+            submitted = 0
+            while shards.written < scenes:  # results in town order: deterministic
+                while (submitted < len(seeds) and len(pending) < 2 * max(workers, 1)
+                       and shards.written + len(pending) * config.scenes_per_town < scenes):
+                    with _workers_ignore_ctrl_c():
+                        job = pool.submit(_town_job, (submitted, seeds[submitted], config))
+                    pending.append(job)
+                    submitted += 1
+                if not pending:
+                    break
+                _, spec, town, error = pending.popleft().result()
+                if error:  # listed in the manifest, and said on stderr
+                    skipped.append({**spec, "error": error})
+                    tqdm.write(f"{spec['name']}: skipped: {error}")
+                    continue
+                take = town[: scenes - shards.written]
+                for scene in take:  # unique across splits and seeds (the cache keys on content)
+                    scene.scenario_id = f"{split}-s{seed}-{scene.scenario_id}"
+                shards.add(take)
+                towns.append({**spec, "scenes": len(take)})
+                bar.update(len(take))
+            for future in pending:  # towns not needed after all (another came back short)
+                future.cancel()
+        except KeyboardInterrupt:     # Ctrl-C: no worker finishes its town first
+            _stop_workers(pool)
+            raise
+
     bar.close()
     if shards.written < scenes:
         raise RuntimeError(f"simulate {split}: only {shards.written} of {scenes} scenes after "
