@@ -635,3 +635,25 @@ def test_ctrl_c_of_simulate_is_one_line_and_stops_its_workers(tmp_path):
     assert "mgtr-ref simulate: interrupted" in err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert not list(out.glob(".simulate-*"))                # the temporary split is gone
+
+
+def test_merge_lidar_refuses_labels_that_do_not_match_the_points(tmp_path, town_scene, capsys):
+    """Before: the merge exited 0 and wrote a file that info then refused."""
+    from mgtr_ref.io import encode_scenario
+    from mgtr_ref.io.tfrecord import TFRecordWriter
+    from mgtr_ref.io.womd_lidar import split_record
+    from mgtr_ref.io.womd_schema import ScenarioProto
+
+    motion, lidar = split_record(encode_scenario(town_scene))
+    bad = ScenarioProto.FromString(lidar)
+    bad.mgtr_lidar_sweep.labels = bad.mgtr_lidar_sweep.labels[:-1]
+    bad.mgtr_lidar_sweep.num_points -= 1
+    with TFRecordWriter(tmp_path / "motion.tfrecord") as writer:
+        writer.write(motion)
+    with TFRecordWriter(tmp_path / "lidar.tfrecord") as writer:
+        writer.write(bad.SerializeToString())
+    assert main(["merge-lidar", "--motion", str(tmp_path / "motion.tfrecord"), "--lidar",
+                 str(tmp_path / "lidar.tfrecord"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "lidar.tfrecord" in err and "record 0" in err and "labels in mgtr_lidar_sweep" in err
+    assert not (tmp_path / "out" / "motion.tfrecord").exists()

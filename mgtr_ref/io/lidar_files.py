@@ -26,6 +26,7 @@ import numpy as np
 from mgtr_ref.io.errors import FieldError
 from mgtr_ref.io.tfrecord import RecordError, TFRecordWriter, iter_records, read_record_at
 from mgtr_ref.io.womd_lidar import frame_points, merge_records, parse_frame, split_record
+from mgtr_ref.io.womd_scenario import _decode_lidar
 from mgtr_ref.io.womd_schema import ScenarioProto
 
 # Names of the arrays ``export_points`` writes (documented in its docstring).
@@ -116,13 +117,27 @@ def merge_lidar_files(motion: list[Path], lidar: list[Path], out_dir: str | os.P
                     continue
                 lidar_path, index, offset = where[scenario_id]
                 try:
-                    writer.write(merge_records(record.data,
-                                               read_record_at(lidar_path, index, offset)))
+                    merged = merge_records(record.data, read_record_at(lidar_path, index, offset))
                 except FieldError as error:
                     raise RecordError(path, record.index, record.offset, str(error)) from None
+                _check_labels(merged, lidar_path, index, offset)
+                writer.write(merged)
                 report.merged += 1
         report.files.append(target)
     return report
+
+
+def _check_labels(merged: bytes, lidar_path: Path, index: int, offset: int) -> None:
+    """A merged scene whose LiDAR record carries our labels must read back: as many labels as
+    its sweep has points (else every reader would refuse the output); ``RecordError`` naming
+    the LiDAR file and record. Real WOMD-LiDAR records carry none and are not decoded here."""
+    scene = ScenarioProto.FromString(merged)
+    if not scene.HasField("mgtr_lidar_sweep"):
+        return
+    try:
+        _decode_lidar(scene)
+    except FieldError as error:
+        raise RecordError(lidar_path, index, offset, str(error)) from None
 
 
 def split_lidar_files(files: list[Path], out_dir: str | os.PathLike) -> int:
