@@ -217,6 +217,10 @@ def _run(args) -> int:
         print(f"mgtr-ref {args.command}: error: {error.filename}: {error.strerror}",
               file=sys.stderr)
         return 2
+    except FileExistsError as error:    # a folder output named a file that exists
+        print(f"mgtr-ref {args.command}: error: {error.filename}: exists and is not a folder",
+              file=sys.stderr)
+        return 2
     except BrokenPipeError:  # the reader went away (| head): stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -226,6 +230,9 @@ def _run(args) -> int:
             raise
         print(f"mgtr-ref {args.command}: error: {error.filename or 'writing'}: "
               f"{error.strerror}", file=sys.stderr)
+        if error.filename is None:      # most likely the standard output: nothing more to it
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
         return 2
     except KeyboardInterrupt:
         print(f"mgtr-ref {args.command}: interrupted", file=sys.stderr)

@@ -657,3 +657,34 @@ def test_merge_lidar_refuses_labels_that_do_not_match_the_points(tmp_path, town_
     err = capsys.readouterr().err
     assert "lidar.tfrecord" in err and "record 0" in err and "labels in mgtr_lidar_sweep" in err
     assert not (tmp_path / "out" / "motion.tfrecord").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", "--scenes", "1", "--out", "{file}"],
+    ["train", "--preset", "tiny", "--data", "data_samples/handmade_intersection.tfrecord",
+     "--out", "{file}"],
+    ["split-lidar", "--data", "data_samples/handmade_intersection.tfrecord", "--out", "{file}"],
+    ["demo", "--data", "data_samples/handmade_intersection.tfrecord", "--out", "{file}"],
+    ["ablation", "run", "--protocol", "quick", "--out", "{file}"],
+    ["predict", "--checkpoint", "pretrained", "--data",
+     "data_samples/handmade_intersection.tfrecord", "--out", "{folder}/p.npz", "--png", "{file}"],
+])
+def test_a_folder_output_that_is_a_file_is_one_line(tmp_path, command, capsys):
+    """Before: FileExistsError tracebacks (simulate, demo, ablation) or worse."""
+    file = tmp_path / "a-file"
+    file.write_text("keep me")
+    args = [a.format(file=file, folder=tmp_path) for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("error:") == 1 and "Traceback" not in err, err
+    assert file.read_text() == "keep me"
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full on this system")
+def test_printing_to_a_full_standard_output_is_one_line():
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, "-m", "mgtr_ref.cli", "info",
+                               "data_samples/handmade_intersection.tfrecord"],
+                              stdout=full, stderr=subprocess.PIPE, text=True)
+    assert done.returncode == 2
+    assert done.stderr.strip() == "mgtr-ref info: error: writing: No space left on device"
