@@ -343,7 +343,8 @@ small = run_ablation(tiny, work / "out", data=work / "data",
                      rows=("baseline", "multi_granular_map"), workers=0, say=said.append,
                      progress=False)
 print("\n".join(line for line in said if line.startswith("[")))
-print("files:", sorted(p.name for p in (work / "out").iterdir()))
+print("files:", sorted(p.name for p in (work / "out").iterdir()
+                      if not p.name.startswith(".")))          # .lock: one writer at a time
 print("training logs:", sorted(p.name for p in (work / "out" / "logs").iterdir()))
 print("runs:", sorted(p.name for p in (work / "out" / "runs").iterdir()))
 
