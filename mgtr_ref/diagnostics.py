@@ -20,6 +20,11 @@ gives it. These measurements say whether it does, on any checkpoint and any scen
   paths leaves them near the goals.
 * ``loss_shares(model, batch)``: each weighted term of the loss (Sec. III-D) and its share of
   the sum of their magnitudes (the GMM term, a true NLL, can be negative).
+* ``token_reach(model, batch)``: what the model can see at all, per sample: how far the map
+  and LiDAR tokens reach from the search centre, how near the nearest map token is to the
+  target, whether the target's own token receives LiDAR information in the encoder (a LiDAR
+  token within its ``num_layers``-hop kNN neighbourhood, Eq. 3) and the share of LiDAR tokens
+  within 3 m of the target's true path.
 * ``context_use(model, scenarios)``: all of it over the scenes' targets, by type and on the
   LiDAR subsets (``mgtr_ref.ablation.subsets``), and the official metrics with each kind
   removed. ``benchmarks/context_use.py`` prints it for a checkpoint.
@@ -37,7 +42,9 @@ import torch
 
 from mgtr_ref.ablation.subsets import SUBSETS, subset_tracks
 from mgtr_ref.inputs.sample import Batch, collate, scene_samples
+from mgtr_ref.inputs.agent_polylines import FUTURE_POSITION, VELOCITY
 from mgtr_ref.model.decoder import MEAN
+from mgtr_ref.model.local_attention import allowed_from_knn, knn
 from mgtr_ref.model.losses import assign_modes, final_valid_positions
 from mgtr_ref.model.mgtr import MGTR
 from mgtr_ref.scenario import ObjectType
@@ -71,6 +78,56 @@ def prediction_change(model: MGTR, batch: Batch, kind: str) -> dict[str, np.ndar
     move = torch.linalg.norm(ends[0] - ends[1], dim=-1)                   # (B, K)
     return {"endpoint_m": (p * move).sum(-1).numpy(),
             "probability_tv": (0.5 * (p - q).abs().sum(-1)).numpy()}
+
+
+PATH_NEAR = 3.0  # m: a LiDAR token "along the path" lies this near a true future position
+
+
+@torch.no_grad()
+def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
+    """Per sample (B,), in metres unless said: ``map_reach_m`` and ``lidar_reach_m``, the
+    farthest map / LiDAR token from the search centre; ``nearest_map_m``, the map token
+    nearest the target; ``lidar_to_target`` (bool), a LiDAR token within the target token's
+    ``num_layers``-hop kNN neighbourhood; ``lidar_along_path``, the share of LiDAR tokens
+    within ``PATH_NEAR`` of the target's valid true future (NaN where there are none, and for
+    a model that reads no LiDAR)."""
+    enc = model.encoder
+    x, positions, mask = enc.tokens(batch)                                 # (B, N, .)
+    index, valid = knn(positions, mask, enc.config.num_neighbors, enc.config.attention_chunk)
+    allowed = allowed_from_knn(index, valid, x.shape[1]).float()          # (B, N, N) j in κ(i)
+    reached = torch.zeros_like(mask)                                       # (B, N)
+    reached[:, 0] = True                                                   # the target's token
+    for _ in range(len(enc.layers)):           # what reaches the target within L layers
+        reached = reached | (torch.bmm(reached.float()[:, None], allowed)[:, 0] > 0)
+    a, m = batch.agent_features.shape[1], batch.map_points.shape[1]
+    centre = model.decoder.search_centre(batch.agent_features[:, 0, -1, VELOCITY])  # (B, 2)
+
+    def farthest(xy, ok):                                                  # (B,), NaN if none
+        if not ok.shape[-1]:
+            return torch.full(ok.shape[:1], torch.nan)
+        d = torch.linalg.norm(xy[..., :2] - centre[:, None], dim=-1)
+        return torch.where(ok.any(-1), d.masked_fill(~ok, -1).amax(-1), torch.nan)
+
+    map_xy, map_ok = batch.map_positions[..., :2], batch.map_token_mask
+    lidar_xy, lidar_ok = batch.lidar_positions[..., :2], batch.lidar_token_mask
+    if not enc.config.use_lidar:                          # a row that reads no LiDAR tokens
+        lidar_xy, lidar_ok = lidar_xy[:, :0], lidar_ok[:, :0]
+    near = torch.linalg.norm(map_xy, dim=-1).masked_fill(~map_ok, torch.inf).amin(-1)
+    future = batch.agent_future[:, 0, :, FUTURE_POSITION]                  # (B, T, 2)
+    path_ok = batch.agent_future_mask[:, 0]                                # (B, T)
+    if lidar_ok.shape[-1]:
+        to_path = torch.cdist(lidar_xy, future).masked_fill(~path_ok[:, None],
+                                                            torch.inf).amin(-1)  # (B, L)
+        along = ((to_path <= PATH_NEAR) & lidar_ok).sum(-1) / lidar_ok.sum(-1)  # NaN if none
+    else:
+        along = torch.full(lidar_ok.shape[:1], torch.nan)
+    lidar_tokens = torch.zeros_like(mask)
+    lidar_tokens[:, a + m:] = mask[:, a + m:] if enc.config.use_lidar else False
+    return {"map_reach_m": farthest(map_xy, map_ok).numpy(),
+            "lidar_reach_m": farthest(lidar_xy, lidar_ok).numpy(),
+            "nearest_map_m": torch.where(map_ok.any(-1), near, torch.nan).numpy(),
+            "lidar_to_target": (reached & lidar_tokens).any(-1).numpy(),
+            "lidar_along_path": along.numpy()}
 
 
 @torch.no_grad()

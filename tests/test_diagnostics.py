@@ -99,3 +99,26 @@ def test_context_use_reports_every_kind_group_and_metric(scenes):
                                       "without lidar"}
     assert report["metrics"]["full"] != report["metrics"]["without map"]
     assert np.isfinite(report["metrics"]["full"]["minFDE"]["average"])
+
+
+def test_token_reach_follows_the_knn_neighbourhoods(batch):
+    """One encoder layer: LiDAR reaches the target exactly when one of its k neighbours is a
+    LiDAR token; more layers reach at least as far; a row without LiDAR has none."""
+    from mgtr_ref.diagnostics import token_reach
+    from mgtr_ref.model.local_attention import knn
+
+    model = _model("multi_granular_lidar")
+    one = MGTR(replace(model.config, encoder=replace(model.config.encoder, num_layers=1)),
+               model.decoder.goals).eval()
+    reach_one, reach = token_reach(one, batch), token_reach(model, batch)
+    with torch.no_grad():
+        _, positions, mask = model.encoder.tokens(batch)
+    index, valid = knn(positions, mask, model.config.encoder.num_neighbors)
+    first_lidar = batch.agent_features.shape[1] + batch.map_points.shape[1]
+    direct = ((index[:, 0] >= first_lidar) & valid[:, 0]).any(-1).numpy()
+    assert (reach_one["lidar_to_target"] == direct).all()
+    assert (reach["lidar_to_target"] >= reach_one["lidar_to_target"]).all()
+    assert (reach["map_reach_m"] > 0).all() and (reach["nearest_map_m"] >= 0).all()
+    assert ((reach["lidar_along_path"] >= 0) & (reach["lidar_along_path"] <= 1)).all()
+    none = token_reach(_model("multi_granular_map"), batch)
+    assert not none["lidar_to_target"].any() and np.isnan(none["lidar_reach_m"]).all()
