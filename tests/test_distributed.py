@@ -50,6 +50,9 @@ def _rank_main(rank: int, port: int, out: str) -> None:
     grads = _gradients(ddp, batch, group.local_weight(BATCH))
     if group.main:
         torch.save(grads, out)
+    # Both processes done with gloo before either tears it down: a process that exits while
+    # the other still talks to it aborted once ("terminate called without an active exception").
+    torch.distributed.barrier()
     torch.distributed.destroy_process_group()
 
 
