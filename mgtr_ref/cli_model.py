@@ -181,11 +181,11 @@ def _predict(args) -> None:
               f"(epoch {info['epoch']} of {info['epochs']})", file=sys.stderr)
     scenarios = read_all(args.data)
     pictures = []
-    if args.png and Path(args.png).exists() and not Path(args.png).is_dir():
-        raise ValueError(f"--png {args.png}: exists and is not a folder")
     if args.png:
         from mgtr_ref.viz import picture_paths
 
+        if Path(args.png).exists() and not Path(args.png).is_dir():
+            raise ValueError(f"--png {args.png}: exists and is not a folder")
         pictures = picture_paths(args.png, scenarios)
     for picture in pictures:  # every picture, before any work
         refuse_overwriting_inputs({"--png": picture}, inputs)

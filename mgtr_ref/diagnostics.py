@@ -43,7 +43,7 @@ import torch
 from mgtr_ref.ablation.subsets import SUBSETS, subset_tracks
 from mgtr_ref.inputs.sample import Batch, collate, scene_samples
 from mgtr_ref.inputs.agent_polylines import FUTURE_POSITION, VELOCITY
-from mgtr_ref.model.decoder import MEAN
+from mgtr_ref.model.decoder import MEAN, DecoderOutput
 from mgtr_ref.model.local_attention import allowed_from_knn, knn
 from mgtr_ref.model.losses import assign_modes, final_valid_positions
 from mgtr_ref.model.mgtr import MGTR
@@ -69,9 +69,12 @@ def without(batch: Batch, kind: str) -> Batch:
 
 
 @torch.no_grad()
-def prediction_change(model: MGTR, batch: Batch, kind: str) -> dict[str, np.ndarray]:
-    """(B,) endpoint displacement (m) and mode-probability total variation (module docstring)."""
-    _, full = model(batch)
+def prediction_change(model: MGTR, batch: Batch, kind: str,
+                      full: DecoderOutput | None = None) -> dict[str, np.ndarray]:
+    """(B,) endpoint displacement (m) and mode-probability total variation (module docstring);
+    ``full``: the decoder's output on ``batch`` if the caller has it."""
+    if full is None:
+        _, full = model(batch)
     _, cut = model(without(batch, kind))
     p, q = full.logits[-1].softmax(-1), cut.logits[-1].softmax(-1)         # (B, K)
     ends = [d.trajectories[-1][..., -1, MEAN] for d in (full, cut)]       # (B, K, 2) each
@@ -112,7 +115,7 @@ def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
     lidar_xy, lidar_ok = batch.lidar_positions[..., :2], batch.lidar_token_mask
     if not enc.config.use_lidar:                          # a row that reads no LiDAR tokens
         lidar_xy, lidar_ok = lidar_xy[:, :0], lidar_ok[:, :0]
-    near = torch.linalg.norm(map_xy, dim=-1).masked_fill(~map_ok, torch.inf).amin(-1)
+    near = torch.linalg.norm(map_xy, dim=-1).masked_fill(~map_ok, torch.inf).amin(-1)  # (B,)
     future = batch.agent_future[:, 0, :, FUTURE_POSITION]                  # (B, T, 2)
     path_ok = batch.agent_future_mask[:, 0]                                # (B, T)
     if lidar_ok.shape[-1]:
@@ -121,8 +124,8 @@ def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
         along = ((to_path <= PATH_NEAR) & lidar_ok).sum(-1) / lidar_ok.sum(-1)  # NaN if none
     else:
         along = torch.full(lidar_ok.shape[:1], torch.nan)
-    lidar_tokens = torch.zeros_like(mask)
-    lidar_tokens[:, a + m:] = mask[:, a + m:] if enc.config.use_lidar else False
+    lidar_tokens = torch.zeros_like(mask)                                  # (B, N)
+    lidar_tokens[:, a + m:] = mask[:, a + m:]    # empty unless the encoder reads LiDAR
     return {"map_reach_m": farthest(map_xy, map_ok).numpy(),
             "lidar_reach_m": farthest(lidar_xy, lidar_ok).numpy(),
             "nearest_map_m": torch.where(map_ok.any(-1), near, torch.nan).numpy(),
@@ -131,10 +134,12 @@ def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
 
 
 @torch.no_grad()
-def _layer_moves(model: MGTR, batch: Batch) -> list[dict[str, np.ndarray]]:
+def _layer_moves(model: MGTR, batch: Batch,
+                 dec: DecoderOutput | None = None) -> list[dict[str, np.ndarray]]:
     """Per decoder layer, per mode (B·K,) or per sample (B,), the distances (m) that
-    ``layer_refinement`` takes the medians of."""
-    _, dec = model(batch)
+    ``layer_refinement`` takes the medians of (``dec``: the decoder's output, if known)."""
+    if dec is None:
+        _, dec = model(batch)
     goals = model.decoder.goals_for(batch.agent_types[:, 0])              # (B, K, 2)
     future, mask = batch.agent_future[:, 0], batch.agent_future_mask[:, 0]
     truth = final_valid_positions(future, mask)                           # (B, 2)
@@ -213,10 +218,12 @@ def context_use(model: MGTR, scenarios, batch_size: int = 16) -> dict:
     for i in range(0, len(samples), batch_size):
         batch = collate(samples[i: i + batch_size], cfg.inputs)
         groups.append(_groups(batch, subsets))
+        with torch.no_grad():
+            _, full = model(batch)                # the unchanged batch, once for all figures
         for kind in kinds:
-            for name, value in prediction_change(model, batch, kind).items():
+            for name, value in prediction_change(model, batch, kind, full).items():
                 change[kind][name].append(value)
-        layers.append(_layer_moves(model, batch))
+        layers.append(_layer_moves(model, batch, full))
         losses.append(loss_shares(model, batch))
     member = {g: np.concatenate([b[g] for b in groups]) for g in groups[0]}
     masking = {kind: {g: {name: (float(np.concatenate(v)[chosen].mean()) if chosen.any()
