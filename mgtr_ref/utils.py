@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import random
+import threading
+import time
 import zipfile
 import zlib
 from contextlib import contextmanager
@@ -28,6 +30,22 @@ def seed_everything(seed: int = 0) -> np.random.Generator:
     np.random.seed(seed)
     torch.manual_seed(seed)  # also seeds every CUDA device
     return np.random.default_rng(seed)
+
+
+def exit_with_parent(parent: int) -> None:
+    """A worker process's initializer: end the worker as soon as ``parent`` (the process that
+    started it) is gone.
+
+    A pool worker holds both ends of the pool's pipes, so it never reads end-of-file from them:
+    when its parent is killed (SIGKILL, out of memory) it finishes the job in hand and then
+    waits for work forever. A daemon thread watches the parent's pid instead; a process whose
+    parent dies gets another parent (POSIX), and the worker then ends at once, writing nothing.
+    """
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.25)
+        os._exit(1)
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 @contextmanager

@@ -1,8 +1,10 @@
 """The command line against its user's mistakes: bad counts and devices are refused with a
 message naming the flag, and no output may replace one of the command's inputs."""
 import hashlib
+import os
 import json
 import shutil
+import signal
 import time
 from pathlib import Path
 
@@ -344,7 +346,40 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux /proc), 0 once it is gone."""
+    import os
+
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().split(") ")[1].split()
+    except (OSError, IndexError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _children(pid: int) -> set[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return {int(p) for p in path.read_text().split()} if path.exists() else set()
+
+
+def _assert_workers_end(workers: set[int], seconds: float = 20.0) -> None:
+    """The worker processes of a killed command end by themselves (they notice within a
+    second); any still alive after ``seconds`` are killed and the test fails."""
+    deadline = time.monotonic() + seconds
+    while any(_alive(p) for p in workers):
+        if time.monotonic() > deadline:
+            for p in workers:
+                if _alive(p):
+                    os.kill(p, signal.SIGKILL)
+            pytest.fail(f"worker processes {workers} outlived their command by {seconds} s")
+        time.sleep(0.2)
+
+
+@pytest.mark.parametrize("moment", ["in_a_town", "after_a_shard"])
+def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path, moment):
+    """Killed while a worker simulates a town, or after a shard is written, simulate leaves no
+    split a reader takes, and its workers end within seconds (a worker holds both ends of the
+    pool's pipes, so without a watch on its parent it waited for work forever)."""
     import subprocess
     import sys
 
@@ -357,16 +392,13 @@ def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
     workers: set[int] = set()
 
     def ready() -> bool:  # note the worker processes while waiting (Linux /proc)
-        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-        if children.exists():
-            workers.update(int(p) for p in children.read_text().split())
+        workers.update(_children(proc.pid))
+        if moment == "in_a_town":    # past its imports: the worker is simulating
+            return any(_cpu_seconds(p) >= 3.0 for p in workers)
         return any(out.glob(".simulate-val-*.part/val.tfrecord-*"))
 
     _kill_when(proc, ready)
-    deadline = time.monotonic() + 60                       # the workers stop by themselves
-    while any(_alive(p) for p in workers):
-        assert time.monotonic() < deadline, f"worker processes {workers} outlived simulate"
-        time.sleep(0.2)
+    _assert_workers_end(workers)
     assert not (out / "manifest_val.json").exists()
     with pytest.raises(FileNotFoundError):
         tfrecords(out)                                   # the half-written split is invisible
@@ -374,6 +406,24 @@ def test_sigkill_of_simulate_leaves_nothing_a_later_command_reads(tmp_path):
                  "--scenes-per-town", "1", "--workers", "1", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["manifest_val.json",
                                                      "val.tfrecord-00000-of-00001"]
+
+
+def test_sigkill_of_preprocess_leaves_no_worker_behind(tmp_path):
+    """The sample cache's worker processes end with the command that started them."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "mgtr_ref.cli", "preprocess", "--preset", "tiny", "--data",
+           SAMPLES, "--cache", str(tmp_path / "cache"), "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: set[int] = set()
+
+    def ready() -> bool:           # the pool's worker has written a scene's entry
+        workers.update(_children(proc.pid))
+        return any((tmp_path / "cache").glob("*/*.zip"))
+
+    _kill_when(proc, ready)
+    _assert_workers_end(workers)
 
 
 def test_sigkill_of_train_keeps_a_whole_checkpoint(tmp_path):

@@ -44,6 +44,7 @@ from mgtr_ref.town.scenes import CURRENT, STEPS, scenes_from_log
 from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
+from mgtr_ref.utils import exit_with_parent
 
 GENERATOR_VERSION = "town-6"
 
@@ -265,7 +266,8 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
     shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         try:
             # Towns in flight: 2 per worker (so that no worker waits for another), and never more
             # than the scenes still missing need, so that no worker simulates a town for nothing.

@@ -17,6 +17,7 @@ table).
 from __future__ import annotations
 
 import collections
+import os
 import warnings
 from typing import Iterable, Sequence
 
@@ -30,6 +31,7 @@ from mgtr_ref.inputs.sample_cache import Entry, SampleCache, file_digest
 from mgtr_ref.io import iter_scenarios
 from mgtr_ref.model.intention_goals import GOAL_TYPES, compute_goals, endpoints_by_type
 from mgtr_ref.model.mgtr import MGTRConfig
+from mgtr_ref.utils import exit_with_parent
 
 
 def read_all(files: Iterable) -> list:
@@ -147,7 +149,8 @@ class _CachePool:
         # thread pools can deadlock); each loads the LiDAR extractor once.
         context = multiprocessing.get_context("spawn")
         self.pool = context.Pool(workers, initializer=_cache_worker_start,
-                                 initargs=([(c.directory.parent, c.config) for c in caches],))
+                                 initargs=(os.getpid(),
+                                           [(c.directory.parent, c.config) for c in caches]))
         self.pending: collections.deque = collections.deque()
         self.window = 2 * workers
 
@@ -172,7 +175,8 @@ class _CachePool:
 _WORKER_CACHES: list[SampleCache] = []      # per preprocessing worker process
 
 
-def _cache_worker_start(roots_and_configs) -> None:
+def _cache_worker_start(parent: int, roots_and_configs) -> None:
+    exit_with_parent(parent)                  # a killed run leaves no worker behind
     torch.set_num_threads(1)                  # the workers share the cores
     _WORKER_CACHES[:] = [SampleCache(root, config) for root, config in roots_and_configs]
 
