@@ -5,7 +5,7 @@
     mgtr-ref train --preset tiny --data FILE|DIR|GLOB ... --out RUN_DIR [--epochs N]
                    [--batch-size N] [--scenes N] [--seed S] [--device cuda]
                    [--val FILE|DIR|GLOB ... [--val-scenes N]] [--resume | --overwrite]
-                   [--checkpoint-every N] [--cache DIR] [--workers N]
+                   [--checkpoint-every N] [--cache DIR] [--workers N] [--sample-memory MIB]
     mgtr-ref predict --checkpoint RUN_DIR/best.pt|pretrained --data FILE --out P.npz [--png DIR]
     mgtr-ref demo --data data_samples/town --out DIR   the pretrained model vs constant velocity
     mgtr-ref preprocess --preset P [--ablation ROW ...|all] --data ... --cache DIR [--workers N]
@@ -152,7 +152,9 @@ def _train(args) -> None:
                   val_scenes=args.val_scenes, resume=args.resume,
                   checkpoint_every=args.checkpoint_every, cache_dir=args.cache,
                   workers=args.workers, scenes=args.scenes, test_files=args.test,
-                  test_scenes=args.test_scenes)
+                  test_scenes=args.test_scenes,
+                  sample_memory=None if args.sample_memory is None
+                  else args.sample_memory << 20)
     last = model.history[-1]
     best = f"; best.pt: val mAP {max(h['val_mAP'] for h in model.history):.4f}" \
         if "val_mAP" in last else ""
@@ -315,6 +317,10 @@ def add_commands(sub) -> None:
             p.add_argument("--workers", type=nonnegative_int, default=0,
                            help="worker processes for preprocessing and the DataLoader "
                            "(default 0: in the main one)")
+            p.add_argument("--sample-memory", type=nonnegative_int, metavar="MIB",
+                           help="MiB of training samples kept in memory after their first "
+                           "read, so that later epochs do not read them again (default: an "
+                           "eighth of the machine's memory; 0: none)")
             p.add_argument("--threads", type=positive_int, help="torch threads (default: the "
                            "available cores, shared among torchrun's processes)")
             p.add_argument("--test", nargs="+", help="after training, score last.pt on these "

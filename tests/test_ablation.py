@@ -274,11 +274,14 @@ def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
     assert two[two.index("--device") + 1] == "cuda" and two[-1] == "--resume"
     assert "--test" not in one and "--threads" not in one
     scored = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
-                            tmp_path / "cache", "cpu", 1, "", [tmp_path / "test"], threads=1)
+                            tmp_path / "cache", "cpu", 1, "", [tmp_path / "test"], threads=1,
+                            sample_memory=3 << 29)
     at = scored.index("--test")
     assert scored[at + 1: at + 4] == [str(tmp_path / "test"), "--test-scenes",
                                       str(quick.test_scenes)]
     assert scored[scored.index("--threads") + 1] == "1"
+    assert scored[scored.index("--sample-memory") + 1] == "1536"          # MiB
+    assert "--sample-memory" not in one
 
 
 def test_ablation_refuses_data_without_splits(tmp_path):

@@ -57,6 +57,30 @@ def test_the_dataset_streams_the_cached_samples(tmp_path):
     assert all(isinstance(path, str) for path, _ in data.index)
 
 
+def test_the_dataset_keeps_what_it_read_within_its_budget_and_read_only(tmp_path):
+    """Kept samples equal the ones read from the cache, cannot be changed in place, and
+    never exceed the budget; a budget below one sample keeps none."""
+    from mgtr_ref.training.data import sample_bytes
+
+    entries, _, _ = prepare([SAMPLES], SampleCache(tmp_path, tiny().inputs), limit=2)
+    plain = SampleDataset(entries)
+    size = sample_bytes(plain[0])
+    keeping = SampleDataset(entries, keep_bytes=3 * size)
+    for j in range(len(plain)):
+        got = keeping[j]
+        for name, value in vars(plain[j]).items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+    assert 0 < keeping.kept_bytes <= 3 * size and len(keeping.kept) < len(plain)
+    kept = keeping[next(iter(keeping.kept))]
+    assert kept is keeping[next(iter(keeping.kept))]            # not read again
+    with pytest.raises(ValueError, match="read-only"):
+        kept.map_points[...] = 0
+    tight = SampleDataset(entries, keep_bytes=size - 1)
+    tight[0]
+    assert tight.kept == {} and tight.kept_bytes == 0
+
+
 def test_batches_depend_on_the_seed_and_epoch_only():
     config = tiny()
     first = epoch_batches(config, 12, 3)
@@ -68,12 +92,16 @@ def test_batches_depend_on_the_seed_and_epoch_only():
 
 def test_resuming_gives_the_weights_of_an_uninterrupted_run(tmp_path, monkeypatch):
     """4 epochs in one go == 2 epochs, then --resume to 4 == killed mid-epoch after a
-    --checkpoint-every checkpoint, then resumed: bit-identical weights and optimiser."""
+    --checkpoint-every checkpoint, then resumed: bit-identical weights and optimiser. The
+    whole run keeps its samples in memory after epoch 1, the split one reads them every
+    epoch: that changes nothing either."""
     cache = tmp_path / "cache"
-    train(tiny(), [SAMPLES], tmp_path / "whole", epochs=4, progress=False, cache_dir=cache)
-    train(tiny(), [SAMPLES], tmp_path / "split", epochs=2, progress=False, cache_dir=cache)
+    train(tiny(), [SAMPLES], tmp_path / "whole", epochs=4, progress=False, cache_dir=cache,
+          sample_memory=1 << 30)
+    train(tiny(), [SAMPLES], tmp_path / "split", epochs=2, progress=False, cache_dir=cache,
+          sample_memory=0)
     train(tiny(), [SAMPLES], tmp_path / "split", epochs=4, progress=False, cache_dir=cache,
-          resume=True)
+          resume=True, sample_memory=0)
     whole = torch.load(tmp_path / "whole" / "last.pt", weights_only=True)
     split = torch.load(tmp_path / "split" / "last.pt", weights_only=True)
     _assert_same_weights(whole["state_dict"], split["state_dict"])

@@ -144,7 +144,8 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
 
 def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir: Path,
                    cache: Path, device: str, nproc: int, mode: str, test_files=(),
-                   threads: int | None = None) -> list[str]:
+                   threads: int | None = None, sample_memory: int | None = None
+                   ) -> list[str]:
     head = ([sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={nproc}",
              "-m", "mgtr_ref.cli"] if nproc > 1 else [sys.executable, "-m", "mgtr_ref.cli"])
     command = [*head, "train", "--preset", protocol.preset, "--ablation", row,
@@ -156,6 +157,8 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
         command += ["--test", *map(str, test_files), "--test-scenes", str(protocol.test_scenes)]
     if threads:
         command += ["--threads", str(threads)]
+    if sample_memory is not None:                   # bytes -> the flag's MiB
+        command += ["--sample-memory", str(sample_memory >> 20)]
     return command + ([f"--{mode}"] if mode else [])
 
 
@@ -301,6 +304,7 @@ def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cac
                device: str, nproc: int, parallel, say, progress: bool) -> None:
     """Train (and score) every run of the protocol not yet finished, ``parallel`` at once."""
     from mgtr_ref.runtime import available_cores
+    from mgtr_ref.training.data import sample_memory
 
     runs = [(row, seed) for seed in protocol.seeds for row in rows]
     todo = []
@@ -334,7 +338,8 @@ def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cac
                 shutil.rmtree(run_dir)
             trainings.start(run_name(row, seed), _train_command(
                 protocol, row, seed, train_files, run_dir, cache, device, nproc,
-                "resume" if mode == "resume" else "", test_files, threads))
+                "resume" if mode == "resume" else "", test_files, threads,
+                sample_memory(slots * nproc)))
         trainings.finish()
     except BaseException:
         trainings.stop()

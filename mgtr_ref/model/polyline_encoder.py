@@ -14,7 +14,8 @@ makes the output independent of the order of the points.
 
 ``PolylineEncoder.forward`` computes exactly this function only where it can be non-zero
 (non-empty polylines, up to their last valid point) and applies the pooled half of the
-second MLP's first layer once per polyline; ``PolylineEncoder.reference`` is the plain
+second MLP's first layer once per polyline, pooling the ReLUs' non-negative outputs by a
+product with the mask (``max_of_nonnegative``); ``PolylineEncoder.reference`` is the plain
 computation, kept for tests and benchmarks.
 
 Taught in notebook 03 (``notebooks/03_polylines.ipynb``).
@@ -49,6 +50,15 @@ def masked_max(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.where(mask.any(-1, keepdim=True), pooled, torch.zeros_like(pooled))
 
 
+def max_of_nonnegative(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``masked_max`` of an ``x`` known to be >= 0 (a ReLU's output), in fewer passes over
+    memory: padded entries are multiplied by 0 instead of filled with -inf, which changes no
+    maximum (every valid entry is >= 0) and gives 0 where no entry is valid. Equal to
+    ``masked_max`` bit for bit, gradients included: where a 0 ties with padding, the
+    gradient reaching either is 0 (a ReLU passes none at 0, the mask none to padding)."""
+    return (x * mask[..., None]).max(dim=-2).values
+
+
 class PolylineEncoder(nn.Module):
     """(..., N, C_in) points with (..., N) mask -> (..., C_out) token (module docstring)."""
 
@@ -80,12 +90,12 @@ class PolylineEncoder(nn.Module):
             pts, m = pts[:, :last], m[:, :last]
         r = len(pts)                          # R' = bucket(R) rows, so shapes repeat (shapes.py)
         pts, m = pad_rows(pts, bucket(r)), pad_rows(m, bucket(r))   # (R', N', C_in), (R', N')
-        x = self.pre(pts)                                           # (R', N', h)
-        pooled = masked_max(x, m)                                   # (R', h)
+        x = self.pre(pts)                                           # (R', N', h), >= 0
+        pooled = max_of_nonnegative(x, m)                           # (R', h)
         first, h = self.post[0], x.shape[-1]
         y = (nn.functional.linear(x, first.weight[:, :h])           # W_x x + (W_p p + b)
              + nn.functional.linear(pooled, first.weight[:, h:], first.bias)[:, None])
-        y = masked_max(self.post[1:](y), m)                         # (R', h)
+        y = max_of_nonnegative(self.post[1:](y), m)                 # (R', h)
         token = self.out(y)[:r]                                     # (R, C_out) padding cut
         out = token.new_zeros(rows.shape + token.shape[-1:])        # (..., C_out)
         return out.index_put((rows.nonzero(as_tuple=True)), token)

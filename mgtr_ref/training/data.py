@@ -5,8 +5,9 @@ then streamed by a ``torch.utils.data`` dataset in an order drawn from the seed 
 8 s endpoints by type that the intention goals are fitted to. A file whose scenes are all
 cached is read from its index (``mgtr_ref.inputs.sample_cache``) without opening a scene; any
 other file is streamed once, one scene at a time, in ``workers`` processes where asked, and
-indexed for the next run. ``SampleDataset`` holds one (entry, row) pair per sample, not the
-samples, so memory does not grow with the split. ``epoch_batches`` is the sample order of an
+indexed for the next run. ``SampleDataset`` holds one (entry, row) pair per sample, and keeps the
+samples it has read up to a memory budget (``sample_memory``), so that later epochs do not
+read them again. ``epoch_batches`` is the sample order of an
 epoch, a permutation of ``(seed, epoch)``, so a resumed run needs no saved sampler state.
 
 Taught in notebook 09 (``notebooks/09_gmm_losses_nms.ipynb``).
@@ -41,16 +42,50 @@ def read_all(files: Iterable) -> list:
 
 class SampleDataset(Dataset):
     """Agent samples read from the ``SampleCache`` on demand: memory holds one (file, row)
-    pair per sample, so it does not grow with the samples' size."""
+    pair per sample, and, up to ``keep_bytes``, the samples already read.
 
-    def __init__(self, entries: list[Entry]):
+    Reading a sample from its entry (open, check the layout, inflate) costs about 1 ms, 6 %
+    of a 1-thread ``small`` step at batch 16; a run of several epochs reads each sample once
+    and keeps it while the budget lasts (``sample_memory``). Kept samples are made
+    read-only, so that nothing can change what a later epoch sees; ``collate`` copies them
+    into each batch. Kept samples live in this process only: with DataLoader workers,
+    which are started anew every epoch, give ``keep_bytes = 0``."""
+
+    def __init__(self, entries: list[Entry], keep_bytes: int = 0):
         self.index = [(path, i) for path, count in entries for i in range(count)]
+        self.keep_bytes, self.kept_bytes = keep_bytes, 0
+        self.kept: dict[int, AgentSample] = {}
 
     def __len__(self) -> int:
         return len(self.index)
 
     def __getitem__(self, j: int) -> AgentSample:
-        return SampleCache.load(*self.index[j])
+        sample = self.kept.get(j)
+        if sample is None:
+            sample = SampleCache.load(*self.index[j])
+            size = sample_bytes(sample)
+            if self.kept_bytes + size <= self.keep_bytes:
+                for value in vars(sample).values():
+                    if isinstance(value, np.ndarray):
+                        value.setflags(write=False)
+                self.kept[j], self.kept_bytes = sample, self.kept_bytes + size
+        return sample
+
+
+def sample_bytes(sample: AgentSample) -> int:
+    """The bytes of a sample's arrays."""
+    return sum(v.nbytes for v in vars(sample).values() if isinstance(v, np.ndarray))
+
+
+def sample_memory(share: int = 1) -> int:
+    """The default ``SampleDataset.keep_bytes`` of a run: an eighth of the machine's memory,
+    divided among ``share`` runs side by side (0 where the OS does not tell its memory).
+    The ``quick`` protocol's 2,000 ``small`` samples take about 0.7 GB."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):     # Windows has no sysconf
+        return 0
+    return max(0, total // (8 * max(share, 1)))
 
 
 def prepare(files, cache: SampleCache, progress: bool = False, desc: str = "preprocess",

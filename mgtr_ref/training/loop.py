@@ -49,7 +49,8 @@ from mgtr_ref.model.mgtr import MGTR, MGTRConfig, TrainConfig
 from mgtr_ref.run_log import TensorBoardLog, append_record, truncate_after
 from mgtr_ref.runtime import autocast, deterministic, resolve_precision
 from mgtr_ref.training.checkpoints import RUN_DIRS, RUN_FILES, resume_state, save_checkpoint
-from mgtr_ref.training.data import SampleDataset, epoch_batches, goals_from, prepare
+from mgtr_ref.training.data import (SampleDataset, epoch_batches, goals_from, prepare,
+                                    sample_memory)
 from mgtr_ref.training.predict import concatenate_predictions, predict_samples, score_run
 from mgtr_ref.utils import seed_everything
 
@@ -79,7 +80,8 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
           precision: str = "fp32", val_files=None, val_scenes: int | None = None,
           resume: bool = False, checkpoint_every: int | None = None,
           cache_dir=None, workers: int = 0, scenes: int | None = None,
-          test_files=None, test_scenes: int | None = None) -> MGTR:
+          test_files=None, test_scenes: int | None = None,
+          sample_memory: int | None = None) -> MGTR:
     """Train MGTR on the scenarios of ``data_files`` (module docstring); returns the model.
 
     ``precision``: "fp32", "bf16" or "auto" (``mgtr_ref.runtime``); the choice is printed.
@@ -90,13 +92,16 @@ def train(config: MGTRConfig, data_files, out_dir, goals: np.ndarray | None = No
     ``out_dir/cache``; content-keyed, so runs may share one). ``workers``: DataLoader workers.
     ``scenes``: train on the first that many scenes of ``data_files`` only. ``test_files``:
     score the last checkpoint on their first ``test_scenes`` scenes (all if None).
+    ``sample_memory``: bytes of training samples kept in memory after their first read
+    (default ``mgtr_ref.training.data.sample_memory()``, an eighth of the machine's; none
+    with DataLoader ``workers``).
     Runs in ``mgtr_ref.runtime.deterministic()``: the CPU kernels that accumulate
     gradients through indices (the kNN gathers) otherwise add in a thread-dependent order,
     and two runs with one seed drift apart by about 1e-4 within two epochs."""
     with deterministic(), _one_writer(out_dir):
         run = _Run(config, data_files, out_dir, goals, device, epochs, progress, precision,
                    val_files, val_scenes, resume, checkpoint_every, cache_dir, workers,
-                   scenes)
+                   scenes, sample_memory)
         model = run.run()
         if test_files:
             run.score(test_files, test_scenes)
@@ -131,7 +136,7 @@ class _Run:
 
     def __init__(self, config, data_files, out_dir, goals, device, epochs, progress,
                  precision, val_files, val_scenes, resume, checkpoint_every, cache_dir,
-                 workers, scenes=None):
+                 workers, scenes=None, memory=None):
         self.group = Group.from_environment(device)       # torchrun's processes, or one
         if self.group.world > 1 and torch.device(device).type == "cuda":
             device = f"cuda:{torch.cuda.current_device()}"
@@ -146,7 +151,7 @@ class _Run:
                                  config.inputs)
         if not self.group.main:
             self.group.barrier()                         # rank 0 fills the cache first
-        endpoints = self._prepare(data_files, val_files, val_scenes, scenes)
+        endpoints = self._prepare(data_files, val_files, val_scenes, scenes, memory)
         if self.group.main:
             self.group.barrier()
         # Seeded after preprocessing: a cold cache (which loads the LiDAR extractor and so
@@ -176,7 +181,7 @@ class _Run:
         self.board = (TensorBoardLog(self.out, purge_step=self.step + 1 if resume else None)
                       if self.group.main else None)
 
-    def _prepare(self, data_files, val_files, val_scenes, scenes):
+    def _prepare(self, data_files, val_files, val_scenes, scenes, memory):
         """The training dataset and the validation samples and scenes (``self.data``,
         ``self.val``); returns the training endpoints for the goals."""
         entries, endpoints, _ = prepare(data_files, self.cache, self.progress, limit=scenes,
@@ -185,7 +190,8 @@ class _Run:
         if scenes is not None and len(entries) < scenes:
             raise ValueError(f"{named}: {len(entries)} scene(s), fewer than the {scenes} "
                              f"asked for")
-        self.data = SampleDataset(entries)
+        keep = 0 if self.workers else sample_memory() if memory is None else memory
+        self.data = SampleDataset(entries, keep)
         if not len(self.data):
             raise ValueError(f"{named}: no agents to predict")
         self.say(f"data: {len(entries)} scene(s), {len(self.data)} agent(s) to predict")
