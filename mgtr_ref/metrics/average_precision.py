@@ -16,7 +16,9 @@ bucket's ``num_gt``. Per bucket (spec section 5.4):
    with each term rounded to float32 and the sum kept in double.
 
 Everything is vectorised over all samples of all buckets at once: one sort, segmented cumulative
-sums, and a segmented running maximum on integer ranks (exact, unlike adding float offsets).
+sums, and a segmented running maximum on integer ranks (a float32 >= 0 orders as its bits
+read as an int32: exact, unlike adding float offsets). A bootstrap draw, which repeats samples,
+reuses the order of the samples sorted once (``pr_order``).
 
 Taught in notebook 10 (``notebooks/10_metrics.ipynb``).
 
@@ -33,17 +35,26 @@ def _segment_starts(keys: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(np.where(new, np.arange(keys.size), 0))
 
 
-def precision_recall(keys, confidence, is_tp, num_gt_per_key):
+def pr_order(keys, confidence, is_tp) -> np.ndarray:
+    """(S,) the permutation that puts samples in PR order: by key, then confidence
+    descending, false positives first on ties."""
+    return np.lexsort((is_tp, -np.asarray(confidence, np.float64), keys))
+
+
+def precision_recall(keys, confidence, is_tp, num_gt_per_key, order=None):
     """Sort samples into PR order and return them with their float32 precision and recall.
 
     Args:
         keys: (S,) int bucket of each sample.  confidence: (S,) float.  is_tp: (S,) bool.
         num_gt_per_key: (num_keys,) int ground truths per bucket.
+        order: ``pr_order`` of the samples where the caller has it (a bootstrap draw repeats
+            samples already sorted: its order is theirs, each repeated in place).
     Returns:
         keys, precision, recall: (S,) arrays in PR order (by key, then confidence descending,
         false positives first on ties).
     """
-    order = np.lexsort((is_tp, -np.asarray(confidence, np.float64), keys))
+    if order is None:
+        order = pr_order(keys, confidence, is_tp)
     keys, is_tp = keys[order], is_tp[order]
     start = _segment_starts(keys)
     tp_total = np.cumsum(is_tp)
@@ -56,8 +67,8 @@ def precision_recall(keys, confidence, is_tp, num_gt_per_key):
 
 def _envelope_corners(keys: np.ndarray, precision: np.ndarray) -> np.ndarray:
     """(S,) bool: last point of its segment, or precision strictly above every later point."""
-    _, level = np.unique(precision, return_inverse=True)             # exact integer ranks
-    level = level.astype(np.int64) + 1
+    # Exact integer ranks: a float32 >= 0 (a precision) orders as its bits read as an int32.
+    level = np.ascontiguousarray(precision, np.float32).view(np.int32).astype(np.int64) + 1
     stride = level.max(initial=0) + 1
     # Segmented running maximum from the right: offset each segment so that later segments
     # (visited first when reversed) can never exceed earlier ones.
@@ -69,7 +80,7 @@ def _envelope_corners(keys: np.ndarray, precision: np.ndarray) -> np.ndarray:
     return (rev_level > later_max)[::-1]
 
 
-def average_precision(keys, confidence, is_tp, num_gt_per_key) -> np.ndarray:
+def average_precision(keys, confidence, is_tp, num_gt_per_key, order=None) -> np.ndarray:
     """AP of every bucket (spec 5.4): (num_keys,) float64; buckets without samples give 0.
 
     Arguments as for ``precision_recall``; ``keys`` are ints in ``[0, len(num_gt_per_key))``.
@@ -78,7 +89,7 @@ def average_precision(keys, confidence, is_tp, num_gt_per_key) -> np.ndarray:
     if len(keys) == 0:
         return np.zeros(num_keys)
     keys, precision, recall = precision_recall(np.asarray(keys), confidence,
-                                               np.asarray(is_tp, bool), num_gt_per_key)
+                                               np.asarray(is_tp, bool), num_gt_per_key, order)
     corner = np.flatnonzero(_envelope_corners(keys, precision))     # (H,) h_0 < h_1 < ...
     c_keys, c_p, c_r = keys[corner], precision[corner], recall[corner]
     first = np.r_[True, c_keys[1:] != c_keys[:-1]]                   # h_0 of each bucket

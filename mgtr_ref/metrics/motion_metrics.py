@@ -31,11 +31,12 @@ Deviations from the paper: none.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from mgtr_ref.metrics.average_precision import average_precision, bucket_has_samples
+from mgtr_ref.metrics.average_precision import average_precision, bucket_has_samples, pr_order
 from mgtr_ref.metrics.config import (CHALLENGE, NUM_TRAJECTORY_TYPES, REPORTED_TYPES,
                                      TYPE_PRIORITY, MetricsConfig, TrajectoryType)
 from mgtr_ref.metrics.inputs import MetricsInputs
@@ -191,12 +192,14 @@ def _mean_average_precision(samples: "MapSamples", weight: np.ndarray) -> np.nda
     """(3 types, 3 steps) mAP: mean AP over the trajectory buckets that have samples (spec 5.4);
     group ``g`` counts ``weight[g]`` times."""
     num_keys = len(REPORTED_TYPES) * 3 * NUM_TRAJECTORY_TYPES
-    pick = np.repeat(np.arange(len(samples.group)), weight[samples.group])
+    order = samples.order                            # sorted once, however many draws
+    pick = np.repeat(order, weight[samples.group[order]])    # copies side by side: sorted
     keys, conf, is_tp = samples.key[pick], samples.confidence[pick], samples.is_tp[pick]
     num_gt = np.bincount(samples.group_key[samples.group_ok],
                          weights=np.broadcast_to(weight[:, None], samples.group_ok.shape)
                          [samples.group_ok], minlength=num_keys).astype(np.int64)
-    ap = average_precision(keys, conf, is_tp, num_gt).reshape(3, 3, NUM_TRAJECTORY_TYPES)
+    ap = average_precision(keys, conf, is_tp, num_gt, order=np.arange(len(pick))
+                           ).reshape(3, 3, NUM_TRAJECTORY_TYPES)
     present = bucket_has_samples(keys, num_keys).reshape(ap.shape)
     count = present.sum(-1)
     return np.where(count > 0, (ap * present).sum(-1) / np.maximum(count, 1), 0.0)
@@ -212,6 +215,13 @@ class MapSamples:
     group: np.ndarray       # (S,) group of the sample
     group_key: np.ndarray   # (G, 3) bucket of the group's ground truth per step
     group_ok: np.ndarray    # (G, 3) bool: that ground truth is counted
+
+    @functools.cached_property
+    def order(self) -> np.ndarray:
+        """(S,) the samples' PR order (``pr_order``). A bootstrap draw repeats samples; its
+        copies of one sample are equal in every sort key, so the draw is in PR order when
+        each sample is repeated in place, and is sorted once for all draws."""
+        return pr_order(self.key, self.confidence, self.is_tp)
 
 
 @dataclass(frozen=True)
