@@ -38,12 +38,13 @@ import numpy as np
 from mgtr_ref.cli_checks import nonnegative_int, positive_int
 from mgtr_ref.io.womd_lidar import encode_frames
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
+from mgtr_ref.town.cues import cue_boxes, cued_tracks
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
 from mgtr_ref.town.network import build_network, load_network, random_town
 from mgtr_ref.town.scenes import CURRENT, STEPS, scenes_from_log
 from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
-from mgtr_ref.town.world import build_world
+from mgtr_ref.town.world import Boxes, build_world
 from mgtr_ref.utils import exit_with_parent
 
 GENERATOR_VERSION = "town-6"
@@ -59,6 +60,7 @@ class SimulationConfig:
     lidar_frames: int = 1           # sweeps per scene: 1 (the current step) or 11 (steps 0-10)
     map_radius: float = 100.0       # m around the self-driving car kept in the map
     scenes_per_shard: int = 64
+    lidar_cue: float = 0.0          # share of targets cued in the LiDAR (``town.cues``)
 
 
 def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, list[Scenario]]:
@@ -79,23 +81,30 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
                              for lane, a, b in log.works]).reshape(-1, 2)
     scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
                              map_radius=config.map_radius, works_xy=works_xy)
+    cued = {}
     for scene in scenes:  # the current step's sweep, then (if asked) the earlier steps'
-        scene.lidar = _sweep(world, scene, CURRENT, config, rng)
+        tracks = cued_tracks(scene, config.lidar_cue)
+        posts = cue_boxes(scene, tracks)               # none unless --lidar-cue
+        if tracks:
+            cued[scene.scenario_id] = [int(scene.tracks.ids[i]) for i in tracks]
+        scene.lidar = _sweep(world, scene, CURRENT, config, rng, posts)
         if config.lidar_frames > 1:
-            past = {t: _sweep(world, scene, t, config, rng) for t in range(CURRENT)}
+            past = {t: _sweep(world, scene, t, config, rng, posts) for t in range(CURRENT)}
             scene.compressed_frame_laser_data = encode_frames(scene, past)
-    return asdict(spec), scenes
+    return {**asdict(spec), "lidar_cued": cued}, scenes
 
 
-def _sweep(world, scene: Scenario, step: int, config: SimulationConfig, rng):
-    """The roof LiDAR's sweep at ``step``: every other agent valid then, as a box."""
+def _sweep(world, scene: Scenario, step: int, config: SimulationConfig, rng, posts: Boxes):
+    """The roof LiDAR's sweep at ``step``: every other agent valid then, as a box, and the
+    control's ``posts`` (``town.cues``; usually none)."""
     t = scene.tracks
     now = t.valid[:, step]
     if not now[scene.sdc_track_index]:
         raise ValueError(f"scene {scene.scenario_id}: the self-driving car is not valid at "
                          f"step {step}, so there is no LiDAR pose")
     sdc = int(np.flatnonzero(np.flatnonzero(now) == scene.sdc_track_index)[0])
-    boxes = agent_boxes(t.states[now, step], t.object_types[now], skip=sdc)
+    boxes = Boxes.concat([agent_boxes(t.states[now, step], t.object_types[now], skip=sdc),
+                          posts])
     pose = t.states[scene.sdc_track_index, step]
     return sense(world, boxes, pose[:2], float(pose[6]), float(pose[5]), config.lidar, rng,
                  step)
@@ -262,7 +271,7 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
     """``simulate`` into the (empty, temporary) directory ``out``."""
     from tqdm import tqdm
 
-    start, towns, skipped = time.perf_counter(), [], []
+    start, towns, skipped, cued = time.perf_counter(), [], [], {}
     seeds = town_seeds(seed, split, 4 * (scenes // config.scenes_per_town + 2))
     shards = _ShardWriter(out, split, scenes, config.scenes_per_shard)
     bar = tqdm(total=scenes, desc=f"simulate {split}", disable=not progress, unit="scene")
@@ -288,7 +297,11 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
                     tqdm.write(f"{spec['name']}: skipped: {error}")
                     continue
                 take = town[: scenes - shards.written]
+                town_cued = spec.pop("lidar_cued", {})
                 for scene in take:  # unique across splits and seeds (the cache keys on content)
+                    if scene.scenario_id in town_cued:
+                        cued[f"{split}-s{seed}-{scene.scenario_id}"] = \
+                            town_cued[scene.scenario_id]
                     scene.scenario_id = f"{split}-s{seed}-{scene.scenario_id}"
                 shards.add(take)
                 towns.append({**spec, "scenes": len(take)})
@@ -310,6 +323,8 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
                 "skipped_towns": skipped,
                 "seconds": round(time.perf_counter() - start, 1),
                 "config": asdict(config), **shards.counts}
+    if config.lidar_cue > 0:                  # the control's cued targets, by scene
+        manifest["lidar_cued"] = cued
     (out / f"manifest_{split}.json").write_text(json.dumps(manifest, indent=1) + "\n")
     return manifest
 
@@ -348,6 +363,17 @@ class _ShardWriter:
 LAPTOP_SPLITS = {"train": 4000, "val": 500, "test": 500}
 
 
+def share(text: str) -> float:
+    """argparse type: a share from 0 to 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text!r}")
+    return value
+
+
 def split_name(text: str) -> str:
     """argparse type: a split name is letters, digits, ``_`` and ``-`` (it names files)."""
     if not text or not all(c.isascii() and (c.isalnum() or c in "_-") for c in text):
@@ -372,6 +398,9 @@ def add_command(sub) -> None:
     p.add_argument("--scenes-per-town", type=positive_int,
                    default=SimulationConfig().scenes_per_town,
                    help="scenes cut from each town (fewer: more towns)")
+    p.add_argument("--lidar-cue", type=share, default=0.0, metavar="P",
+                   help="the LiDAR step's positive control: posts only the LiDAR sees along "
+                   "the true futures of this share of the targets (0-1; default 0: none)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(run=_run)
 
@@ -380,7 +409,7 @@ def _run(args) -> None:
     splits = LAPTOP_SPLITS if args.preset == "laptop" else {args.split: args.scenes}
     for split, count in splits.items():
         config = SimulationConfig(scenes_per_town=args.scenes_per_town,
-                                  lidar_frames=args.lidar_frames)
+                                  lidar_frames=args.lidar_frames, lidar_cue=args.lidar_cue)
         manifest = simulate(args.out, count, args.seed, split, args.workers, config)
         print(f"{split}: {manifest['scenes']} scenes from {len(manifest['towns'])} towns in "
               f"{manifest['seconds']} s -> {args.out}")
