@@ -195,10 +195,50 @@ share = sum(e["on_visible_unmapped_walkable"] * e["pedestrian_future_positions"]
 print(f"{share:.1%} of {total} future pedestrian positions")
 
 # %% [markdown]
+# ## 6. The positive control: a cue only the LiDAR sees
+# Whether the LiDAR step helps can only be judged if the pipeline is shown to carry LiDAR
+# information to the predictions where it is known to matter. `mgtr-ref simulate --lidar-cue P`
+# (`mgtr_ref.town.cues`) stands thin posts every 2 m along the true future path of a share `P`
+# of the targets, in the LiDAR only: the map, the tracks and the traffic stay as they are. Here
+# the posts along the next 8 s of the walker nearest the car of section 3, in the same sweep.
+
+# %%
+from mgtr_ref.town.cues import CUE_CLASS, path_posts
+from mgtr_ref.town.scenes import CURRENT
+from mgtr_ref.town.world import Boxes
+
+walkers = [i for i, k in enumerate(log.kinds) if k == "walker" and log.valid[i, 100:181].all()]
+walker = min(walkers, key=lambda i: np.hypot(*(log.states[i, 100, :2] - pose[:2])))
+window = slice(100 - CURRENT, 181)              # the walker's scene: step 100 is its "now"
+posts = path_posts(log.states[walker, window], log.valid[walker, window])
+cued = sense(world, Boxes.concat([agents, Boxes(posts, np.full(len(posts), CUE_CLASS))]),
+             pose[:2], float(pose[6]), float(pose[5]), LidarSpec(), np.random.default_rng(0))
+cxyz, path = cued.points_world(), log.states[walker, 100:181, :2]
+fig, ax = plt.subplots(figsize=(7, 7))
+ax.scatter(cxyz[:, 0], cxyz[:, 1], s=0.6, c=colors[cued.labels], lw=0)
+ax.plot(*path.T, color="#6a1b9a", lw=1, label="the walker's true 8 s")
+pole = cued.labels == CUE_CLASS
+ax.scatter(cxyz[pole, 0], cxyz[pole, 1], s=6, color="#d81b60", label="pole points")
+ax.plot(posts[:, 0], posts[:, 1], "s", mfc="none", mec="k", ms=7, label="posts")
+ax.plot(*pose[:2], "^", color="#6a1b9a", ms=10)
+centre = path.mean(0)
+ax.set_xlim(centre[0] - 25, centre[0] + 25)
+ax.set_ylim(centre[1] - 25, centre[1] + 25)
+ax.set_aspect("equal")
+ax.legend(loc="upper right")
+ax.set_title(f"{len(posts)} posts along the future (class {CUE_CLASS.name.lower()})")
+plt.show()
+seen = int((cued.labels == CUE_CLASS).sum() - (sweep.labels == CUE_CLASS).sum())
+print(f"{len(posts)} posts, {seen} more {CUE_CLASS.name.lower()} points in the sweep; "
+      f"walker {np.hypot(*(path[0] - pose[:2])):.0f} m from the sensor")
+
+# %% [markdown]
 # ## Summary
 # * SUMO makes the roads and the traffic; we convert them to WOMD (map, tracks, signals).
 # * The world adds what maps lack; the LiDAR sees it with physical occlusion and true labels.
 # * Sidewalks, footpaths, buildings and vegetation exist only in the LiDAR, as in WOMD.
+# * `--lidar-cue P` is the positive control of the LiDAR step: a cue, placed by construction
+#   in the LiDAR alone, that a model able to use LiDAR must profit from.
 #
 # ## Exercises
 # 1. Build a `spider` town with 4 lanes. How do the junction types change?
