@@ -4,6 +4,7 @@ through the three places they can drop out.
 
     python benchmarks/lidar_cue_reach.py --data DIR [--split test] [--scenes 12]
                                          [--preset small] [--row multi_granular_lidar]
+                                         [--lidar-tokens N] [--pool-factors F ...]
 
 1. **Seen**: posts with a LiDAR point of class POLE within 0.5 m (the sweep's true labels).
 2. **Recognised**: what the frozen extractor predicts for the voxels holding those points
@@ -13,12 +14,14 @@ through the three places they can drop out.
 
 Printed per agent type: targets, posts per future, and the shares seen and kept; then the
 extractor's classes of post points. Everything comes from the data and the shipped extractor:
-no model is trained.
+no model is trained. ``--lidar-tokens`` and ``--pool-factors`` replace the preset's
+``num_lidar_tokens`` and ``lidar_pool_factors``, to see what another budget would keep.
 """
 from __future__ import annotations
 
 import argparse
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +48,14 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=12)
     ap.add_argument("--preset", default="small", choices=sorted(PRESETS))
     ap.add_argument("--row", default="multi_granular_lidar", choices=ABLATION_ROWS)
+    ap.add_argument("--lidar-tokens", type=int)
+    ap.add_argument("--pool-factors", type=int, nargs="+")
     args = ap.parse_args()
     inputs = ablation(PRESETS[args.preset](), args.row).inputs
+    if args.lidar_tokens:
+        inputs = replace(inputs, num_lidar_tokens=args.lidar_tokens)
+    if args.pool_factors:
+        inputs = replace(inputs, lidar_pool_factors=tuple(args.pool_factors))
     files = sorted(args.data.glob(f"{args.split}.tfrecord-*"))
     scenes = [s for f in files for s in iter_scenarios(f)][: args.scenes]
     tally = {t: Counter() for t in (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)}
@@ -79,7 +88,8 @@ def main() -> None:
                 near = np.linalg.norm(local[:, None] - tokens[None], axis=-1).min(1) < 1.0
                 counts["kept"] += int(near.sum())
     print(f"{len(scenes)} scenes of {args.data} ({args.split}), {args.row} inputs of "
-          f"{args.preset}: {inputs.num_lidar_tokens} LiDAR tokens a target")
+          f"{args.preset}: {inputs.num_lidar_tokens} LiDAR tokens a target, pooled by "
+          f"{inputs.lidar_pool_factors}")
     for kind, c in tally.items():
         posts = max(c["posts"], 1)
         print(f"  {kind.name.lower():<10} {c['targets']:>4} targets, "
