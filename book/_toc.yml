@@ -24,6 +24,10 @@ chapters:
       - file: results/laptop/results
       - file: results/quick/results
       - file: results/laptop-seed0/results
+      - file: results/lidar-control/README
+        sections:
+          - file: results/lidar-control/p1/results
+          - file: results/lidar-control/p0/results
   - file: deviations
   - file: reference
   - file: womd_metrics
