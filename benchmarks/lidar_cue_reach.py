@@ -26,18 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtr_ref.inputs.frames import AgentFrame
 from mgtr_ref.inputs.sample import scene_samples
 from mgtr_ref.io import iter_scenarios
 from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, extract
 from mgtr_ref.model.mgtr import ABLATION_ROWS, PRESETS, ablation
 from mgtr_ref.scenario import LidarClass, ObjectType
 from mgtr_ref.town.cues import path_posts
-
-
-def _in_frame(xy: np.ndarray, origin: np.ndarray, heading: float) -> np.ndarray:
-    c, s = np.cos(heading), np.sin(heading)
-    d = xy - origin[:2]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
 
 
 def main() -> None:
@@ -84,7 +79,8 @@ def main() -> None:
             classes.update(LidarClass(int(c)).name for c in point_class[on_posts] if c)
             tokens = sample.lidar_features[:, CENTRE_SLICE][:, :2]
             if len(tokens):
-                local = _in_frame(posts[:, :2], sample.origin, float(sample.heading))
+                frame = AgentFrame(sample.origin, float(sample.heading))
+                local = frame.points(posts[:, :3])[:, :2]                # (M, 2) its frame
                 near = np.linalg.norm(local[:, None] - tokens[None], axis=-1).min(1) < 1.0
                 counts["kept"] += int(near.sum())
     print(f"{len(scenes)} scenes of {args.data} ({args.split}), {args.row} inputs of "

@@ -24,7 +24,8 @@ import hashlib
 
 import numpy as np
 
-from mgtr_ref.scenario import STATE_HEADING, STATE_XY, LidarClass, Scenario
+from mgtr_ref.scenario import (STATE_HEADING, STATE_SIZE, STATE_XY, STATE_XYZ, LidarClass,
+                               Scenario)
 from mgtr_ref.town.scenes import CURRENT
 from mgtr_ref.town.world import Boxes
 
@@ -67,7 +68,8 @@ def path_posts(states: np.ndarray, valid: np.ndarray, spacing: float = CUE_SPACI
     step = xy[segment + 1] - xy[segment]
     heading = np.where(np.hypot(*step.T) > 0, np.arctan2(step[:, 1], step[:, 0]),
                        states[CURRENT, STATE_HEADING])
-    bottom = states[CURRENT, 2] - states[CURRENT, 5] / 2              # the ground under it now
+    z, height = states[CURRENT, STATE_XYZ][2], states[CURRENT, STATE_SIZE][2]
+    bottom = z - height / 2                                           # the ground under it now
     length, width, height = CUE_SIZE
     return np.column_stack([x, y, np.full_like(x, bottom), np.full_like(x, length),
                             np.full_like(x, width), np.full_like(x, height), heading])

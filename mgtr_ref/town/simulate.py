@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtr_ref.cli_checks import nonnegative_int, positive_int
+from mgtr_ref.cli_checks import nonnegative_int, positive_int, share
 from mgtr_ref.io.womd_lidar import encode_frames
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
 from mgtr_ref.town.cues import cue_boxes, cued_tracks
@@ -361,17 +361,6 @@ class _ShardWriter:
 
 # The laptop preset: splits for the ablation; validation and test towns never train.
 LAPTOP_SPLITS = {"train": 4000, "val": 500, "test": 500}
-
-
-def share(text: str) -> float:
-    """argparse type: a share from 0 to 1."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text!r}")
-    return value
 
 
 def split_name(text: str) -> str:
