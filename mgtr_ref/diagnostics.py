@@ -103,11 +103,12 @@ def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
     for _ in range(len(enc.layers)):           # what reaches the target within L layers
         reached = reached | (torch.bmm(reached.float()[:, None], allowed)[:, 0] > 0)
     a, m = batch.agent_features.shape[1], batch.map_points.shape[1]
-    centre = model.decoder.search_centre(batch.agent_features[:, 0, -1, VELOCITY])  # (B, 2)
+    velocity = batch.agent_features[:, 0, -1, VELOCITY]
 
-    def farthest(xy, ok):                                                  # (B,), NaN if none
+    def farthest(xy, ok, kind):                                            # (B,), NaN if none
         if not ok.shape[-1]:
             return torch.full(ok.shape[:1], torch.nan)
+        centre = model.decoder.search_centre(velocity, kind)               # (B, 2)
         d = torch.linalg.norm(xy[..., :2] - centre[:, None], dim=-1)
         return torch.where(ok.any(-1), d.masked_fill(~ok, -1).amax(-1), torch.nan)
 
@@ -126,8 +127,8 @@ def token_reach(model: MGTR, batch: Batch) -> dict[str, np.ndarray]:
         along = torch.full(lidar_ok.shape[:1], torch.nan)
     lidar_tokens = torch.zeros_like(mask)                                  # (B, N)
     lidar_tokens[:, a + m:] = mask[:, a + m:]    # empty unless the encoder reads LiDAR
-    return {"map_reach_m": farthest(map_xy, map_ok).numpy(),
-            "lidar_reach_m": farthest(lidar_xy, lidar_ok).numpy(),
+    return {"map_reach_m": farthest(map_xy, map_ok, "map").numpy(),
+            "lidar_reach_m": farthest(lidar_xy, lidar_ok, "lidar").numpy(),
             "nearest_map_m": torch.where(map_ok.any(-1), near, torch.nan).numpy(),
             "lidar_to_target": (reached & lidar_tokens).any(-1).numpy(),
             "lidar_along_path": along.numpy()}

@@ -96,9 +96,10 @@ for row, (name, (s, t)) in enumerate(cases.items()):
     state = s.tracks.states[t, 10]
     for col, c in enumerate((small, replace(small, context_search="fixed_offset"))):
         ax = axes[row, col]
-        centre = search_centre(state[:2], float(state[6]), state[7:9], c)
+        centre = search_centre(state[:2], float(state[6]), state[7:9], c)          # the map's
+        lidar_centre = search_centre(state[:2], float(state[6]), state[7:9], c, "lidar")
         m = nearest_tokens(maps.positions[:, :2], centre, c.num_map_tokens)
-        ell = nearest_tokens(voxels.positions[:, :2], centre, c.num_lidar_tokens)
+        ell = nearest_tokens(voxels.positions[:, :2], lidar_centre, c.num_lidar_tokens)
         ax.plot(*maps.positions[:, :2].T, ".", color="0.85", ms=2)
         ax.plot(*maps.positions[m, :2].T, ".", color="#1e88e5", ms=4, label="kept map tokens")
         ax.plot(*voxels.positions[ell, :2].T, "s", color="#43a047", ms=3,
@@ -119,8 +120,10 @@ plt.show()
 
 # %% [markdown]
 # The pedestrian's motion-aware tokens surround it: the lanes of the road it walks beside and
-# the LiDAR tokens next to it; the fixed offset spends them 30 m ahead along its heading, where
-# it will not be for half a minute. For the vehicle, the motion-aware centre is 59 m ahead
+# the LiDAR tokens next to it; the fixed offset spends the map tokens 30 m ahead along its
+# heading, where it will not be for half a minute. (With the fixed offset, the LiDAR tokens
+# stay around the agent: MTR, whose offset this is, reads no LiDAR, and a LiDAR budget spent
+# 30 m ahead kept almost nothing of a pedestrian's path; ``lidar_fixed_offset``.) For the vehicle, the motion-aware centre is 59 m ahead
 # (4 s at 14.8 m/s), past the junction it is about to cross: it keeps the lanes leaving the
 # junction, in each direction the car may take, and LiDAR returns beyond it, while the fixed
 # offset keeps the junction itself. The straight projection also shows its weakness: the
@@ -143,8 +146,8 @@ print(f"farthest kept {d[kept].max():.2f} m <= nearest dropped {d[dropped].min()
 # ## Summary
 # * Each agent keeps the $\tilde N_m$ map and $\tilde N_l$ LiDAR tokens nearest to a search centre,
 #   over all granularities together.
-# * Motion-aware: the centre is the constant-velocity position after τ = 4 s; the baseline uses
-#   30 m ahead for everyone.
+# * Motion-aware: the centre is the constant-velocity position after τ = 4 s; the baseline
+#   searches the map 30 m ahead for everyone, and the LiDAR around the agent.
 # * `InputConfig.context_search` switches between them (the ablation's last row).
 #
 # ## Exercises

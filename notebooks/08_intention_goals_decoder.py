@@ -127,9 +127,10 @@ batch = collate(scene_samples(town, cfg.inputs), cfg.inputs)
 untrained = MGTR(cfg, torch.from_numpy(goals[:, ::8].copy())).eval()
 with torch.no_grad():
     enc = untrained.encoder(batch)
-    centre = untrained.decoder.search_centre(batch.agent_features[:, 0, -1, VELOCITY])
+    velocity = batch.agent_features[:, 0, -1, VELOCITY]
+    centres = [untrained.decoder.search_centre(velocity, kind) for kind in ("map", "lidar")]
     path = untrained.decoder.goals_for(batch.agent_types[:, 0])[:, :, None]   # layer 1: goals
-    keys = untrained.decoder.context_keys(enc, centre, path)                # (B, K, N)
+    keys = untrained.decoder.context_keys(enc, centres, path)               # (B, K, N)
 a, m, d = enc.num_agents, enc.num_map, cfg.decoder
 print("keys (B, K, N):", tuple(keys.shape))
 print("agents as keys == real agents:",

@@ -80,9 +80,9 @@ def _decoder_keys(model, batch):
     with torch.no_grad():
         enc = model.encoder(batch)
         velocity = batch.agent_features[:, 0, -1, VELOCITY]
-        centre = model.decoder.search_centre(velocity)
+        centres = [model.decoder.search_centre(velocity, kind) for kind in ("map", "lidar")]
         path = model.decoder.goals_for(batch.agent_types[:, 0])[:, :, None]
-        return model.decoder.context_keys(enc, centre, path), enc
+        return model.decoder.context_keys(enc, centres, path), enc
 
 
 def test_decoder_keys_are_a_set_with_a_budget_per_kind(town_batch):
@@ -115,17 +115,18 @@ def test_decoder_keys_equal_a_python_set_union(town_batch):
     a, m, cfg = enc.num_agents, enc.num_map, model.config.decoder
     xy = enc.positions[..., :2].double()
     velocity = batch.agent_features[:, 0, -1, VELOCITY]
-    centre = model.decoder.search_centre(velocity).double()
+    centres = [model.decoder.search_centre(velocity, kind).double() for kind in ("map", "lidar")]
     goals = model.decoder.goals_for(batch.agent_types[:, 0]).double()
     eps = 1e-3
     for b in range(keys.shape[0]):
         assert set(keys[b, 0, :a].nonzero()[:, 0].tolist()) == set(
             enc.mask[b, :a].nonzero()[:, 0].tolist())
         for q in (0, keys.shape[1] - 1):
-            for lo, hi, n_theta, n_eta in ((a, a + m, cfg.num_motion_map_tokens,
-                                            cfg.num_trajectory_map_tokens),
-                                           (a + m, xy.shape[1], cfg.num_motion_lidar_tokens,
-                                            cfg.num_trajectory_lidar_tokens)):
+            for lo, hi, n_theta, n_eta, centre in (
+                    (a, a + m, cfg.num_motion_map_tokens, cfg.num_trajectory_map_tokens,
+                     centres[0]),
+                    (a + m, xy.shape[1], cfg.num_motion_lidar_tokens,
+                     cfg.num_trajectory_lidar_tokens, centres[1])):
                 real = [i for i in range(lo, hi) if enc.mask[b, i]]
                 d_theta = {i: float((xy[b, i] - centre[b]).norm()) for i in real}
                 d_eta = {i: float((xy[b, i] - goals[b, q]).norm()) for i in real}
@@ -170,12 +171,14 @@ def tiny_model(sample_scene):
     return MGTR(cfg, goals), collate(scene_samples(sample_scene, cfg.inputs), cfg.inputs)
 
 
-@pytest.fixture(scope="module")
-def town_batch():
-    """An untrained tiny model and a batch of 8 sample-town targets (with LiDAR)."""
+@pytest.fixture(scope="module", params=["motion_aware_search", "multi_granular_lidar"])
+def town_batch(request):
+    """An untrained tiny model and a batch of 8 sample-town targets (with LiDAR), in the row
+    with the motion-aware search (one centre) and in the row before it (map 30 m ahead,
+    LiDAR around the agent)."""
     from mgtr_ref.io import read_scenarios
 
-    cfg = tiny()
+    cfg = ablation(tiny(), request.param)
     scenes = read_scenarios(TOWN)[:3]
     torch.manual_seed(0)
     goals = torch.randn(3, cfg.decoder.num_goals, 2) * 20

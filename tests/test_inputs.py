@@ -140,6 +140,15 @@ def test_context_search_by_hand():
     fixed = input_config.InputConfig(context_search="fixed_offset")
     np.testing.assert_allclose(search_centre(pos, np.pi / 2, np.zeros(2), fixed), [0.0, 30.0],
                                atol=1e-9)
+    # Without the motion-aware search the LiDAR is searched around the agent, the map ahead;
+    # with it, both kinds share the projected centre.
+    moving = (np.array([5.0, 1.0]), np.pi / 2, np.array([0.0, 15.0]))
+    np.testing.assert_allclose(search_centre(*moving, fixed, "lidar"), [5.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(search_centre(*moving, fixed, "map"), [5.0, 31.0], atol=1e-9)
+    np.testing.assert_allclose(search_centre(*moving, cfg, "lidar"),
+                               search_centre(*moving, cfg, "map"))
+    with pytest.raises(ValueError, match="kind"):
+        search_centre(*moving, cfg, "agents")
     tokens = np.array([[0.0, 0], [10, 0], [50, 0], [61, 1], [100, 0]])
     assert nearest_tokens(tokens, fast, 2).tolist() == [3, 2]
     assert nearest_tokens(tokens, still, 2).tolist() == [0, 1]

@@ -28,6 +28,8 @@ class InputConfig:
     context_search: str = "motion_aware"    # "motion_aware" (Sec. III-A.3) or "fixed_offset" (MTR)
     search_horizon: float = 4.0             # s of constant-velocity projection (ours; see search)
     fixed_offset: tuple[float, float] = (30.0, 0.0)  # m ahead, MTR's CENTER_OFFSET_OF_MAP
+    lidar_fixed_offset: tuple[float, float] = (0.0, 0.0)  # m ahead: LiDAR's centre with
+    #   "fixed_offset" (ours: around the agent; MTR has no LiDAR, its offset is the map's)
 
     def __post_init__(self) -> None:
         if self.context_search not in ("motion_aware", "fixed_offset"):

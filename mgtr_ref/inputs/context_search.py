@@ -3,7 +3,12 @@
 The raw token count ``N_a + Σ N_m^(i) + Σ N_l^(i)`` is far too large for the encoder, so each
 agent of interest keeps the ``Ñ_m = 768`` map tokens and ``Ñ_l = 256`` LiDAR tokens nearest to a
 *search centre*, over all granularities together. MTR puts that centre at a fixed offset of
-30 m ahead of the agent (``fixed_offset``, the ablation baseline of Table III). MGTR instead
+30 m ahead of the agent (``fixed_offset``, the ablation baseline of Table III) for its map;
+MTR reads no LiDAR, and the paper does not say where its rows before the motion-aware search
+look for LiDAR tokens. Ours look around the agent itself (``lidar_fixed_offset = (0, 0)``):
+a LiDAR token budget is spent where LiDAR can tell what the map cannot, the agent's own
+surroundings, and with ``small``'s 64 tokens a centre 30 m ahead kept almost nothing of a
+pedestrian's path (``book/deviations.md``, row 17). MGTR instead
 "uses its current velocity to project a future distance as the context token search prior":
 
 .. math::  c = p_{T_0} + \\tau \\, v_{T_0}
@@ -27,11 +32,13 @@ from mgtr_ref.inputs.config import InputConfig
 
 
 def search_centre(position: np.ndarray, heading: float, velocity: np.ndarray,
-                  config: InputConfig) -> np.ndarray:
-    """(2,) world xy where the agent looks for context (module docstring)."""
+                  config: InputConfig, kind: str = "map") -> np.ndarray:
+    """(2,) world xy where the agent looks for tokens of ``kind`` ("map" or "lidar")."""
+    if kind not in ("map", "lidar"):
+        raise ValueError(f"search_centre: kind must be 'map' or 'lidar', got {kind!r}")
     if config.context_search == "fixed_offset":
         c, s = np.cos(heading), np.sin(heading)
-        ox, oy = config.fixed_offset
+        ox, oy = config.fixed_offset if kind == "map" else config.lidar_fixed_offset
         return position[:2] + np.array([c * ox - s * oy, s * ox + c * oy])
     return position[:2] + config.search_horizon * np.asarray(velocity[:2], np.float64)
 

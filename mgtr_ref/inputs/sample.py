@@ -54,10 +54,10 @@ def _select(scenario, target, maps, voxels, config: InputConfig) -> dict:
     """Context search of one target (Sec. III-A.3): selected map and LiDAR inputs in its frame."""
     frame = target_frame(scenario, target)
     state = scenario.tracks.states[target, scenario.current_time_index]
-    centre = search_centre(state[STATE_XY], float(state[STATE_HEADING]), state[STATE_VELOCITY],
-                           config)
-    m = nearest_tokens(maps.positions[:, :2], centre, config.num_map_tokens)
-    ell = nearest_tokens(voxels.positions[:, :2], centre, config.num_lidar_tokens)
+    where = (state[STATE_XY], float(state[STATE_HEADING]), state[STATE_VELOCITY], config)
+    m = nearest_tokens(maps.positions[:, :2], search_centre(*where, "map"), config.num_map_tokens)
+    ell = nearest_tokens(voxels.positions[:, :2], search_centre(*where, "lidar"),
+                         config.num_lidar_tokens)
     return dict(map_points=maps.in_frame(frame, m), map_point_mask=maps.point_mask[m],
                 map_granularity=maps.granularity[m], map_positions=frame.points(maps.positions[m]),
                 lidar_features=voxels.in_frame(frame, ell),

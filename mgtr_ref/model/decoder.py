@@ -160,9 +160,11 @@ class MGTRDecoder(nn.Module):
     """Intention queries refined over ``num_layers`` layers, with GMM heads on each."""
 
     def __init__(self, d: int, config: DecoderConfig, goals: torch.Tensor,
-                 search_horizon: float, fixed_offset: tuple[float, float] | None):
+                 search_horizon: float,
+                 fixed_offsets: dict[str, tuple[float, float]] | None):
         super().__init__()
-        self.config, self.search_horizon, self.fixed_offset = config, search_horizon, fixed_offset
+        self.config, self.search_horizon = config, search_horizon
+        self.fixed_offsets = fixed_offsets       # {"map": (x, y), "lidar": (x, y)} or None
         assert goals.shape[1] == config.num_goals, (goals.shape, config.num_goals)
         self.register_buffer("goals", goals.float())                       # (3, K, 2)
         self.query_pe = mlp([d, d, d], final_activation=False)             # learned goal PE
@@ -180,16 +182,20 @@ class MGTRDecoder(nn.Module):
         """(B,) ObjectType -> (B, K, 2) goals (vehicle goals for other types)."""
         return self.goals[goal_type_index(target_types)]
 
-    def search_centre(self, target_velocity: torch.Tensor) -> torch.Tensor:
-        """(B, 2) centre of θ in the agent's frame: ``τ v`` or MTR's fixed offset."""
-        if self.fixed_offset is not None:
-            return target_velocity.new_tensor(self.fixed_offset).expand_as(target_velocity)
+    def search_centre(self, target_velocity: torch.Tensor, kind: str = "map") -> torch.Tensor:
+        """(B, 2) centre of θ for tokens of ``kind`` ("map", "lidar") in the agent's frame:
+        ``τ v``, or the fixed offset of that kind (``InputConfig.fixed_offset``,
+        ``lidar_fixed_offset``), the same centres as the encoder's context search."""
+        if self.fixed_offsets is not None:
+            offset = self.fixed_offsets[kind]
+            return target_velocity.new_tensor(offset).expand_as(target_velocity)
         return self.search_horizon * target_velocity
 
-    def context_keys(self, enc: EncoderOutput, centre, path) -> torch.Tensor:
+    def context_keys(self, enc: EncoderOutput, centres, path) -> torch.Tensor:
         """γ of every query as a (B, K, N) key mask: all agents, and per kind θ ∪ η.
 
-        centre (B, 2) of θ; path (B, K, W, 2) waypoints of each query for η."""
+        centres: (B, 2) centres of θ, map's then LiDAR's; path (B, K, W, 2) waypoints of each
+        query for η."""
         cfg, a, m = self.config, enc.num_agents, enc.num_map
         xy, mask = enc.positions[..., :2], enc.mask                          # (B, N, 2), (B, N)
         b, k = path.shape[:2]
@@ -197,7 +203,7 @@ class MGTRDecoder(nn.Module):
         kinds = ((a, a + m, cfg.num_motion_map_tokens, cfg.num_trajectory_map_tokens),
                  (a + m, xy.shape[1], cfg.num_motion_lidar_tokens,
                   cfg.num_trajectory_lidar_tokens))
-        for lo, hi, n_theta, n_eta in kinds:                                  # map, then LiDAR
+        for (lo, hi, n_theta, n_eta), centre in zip(kinds, centres, strict=True):  # map, LiDAR
             if hi == lo:
                 continue
             theta = nearest_to_points(xy[:, lo:hi], mask[:, lo:hi], centre[:, None, None],
@@ -211,13 +217,13 @@ class MGTRDecoder(nn.Module):
         cfg = self.config
         tokens = torch.cat([enc.agent_tokens, enc.tokens[:, enc.num_agents:]], 1)  # F_e
         context = tokens + sine_encoding(enc.positions[..., :2], tokens.shape[-1])  # + PE
-        centre = self.search_centre(target_velocity)                       # θ's centre (B, 2)
+        centres = [self.search_centre(target_velocity, kind) for kind in ("map", "lidar")]
         position = self.goals_for(target_types)                            # (B, K, 2)
         path = position[:, :, None]                                        # (B, K, 1, 2)
         content = torch.zeros_like(position[..., :1].expand(-1, -1, tokens.shape[-1]))
         out = DecoderOutput([], [], [])
         for layer, cls, reg in zip(self.layers, self.cls_heads, self.reg_heads, strict=True):
-            keys = self.context_keys(enc, centre, path)                     # γ (B, K, N)
+            keys = self.context_keys(enc, centres, path)                    # γ (B, K, N)
             pe = self.query_pe(sine_encoding(position, tokens.shape[-1]))    # (B, K, C)
             content = layer(content, pe, context, keys, enc.agent_tokens[:, 0])
             gmm = reg(content).view(*content.shape[:2], cfg.future_steps, GMM_CHANNELS)

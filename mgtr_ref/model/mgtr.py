@@ -137,8 +137,9 @@ class MGTR(nn.Module):
         super().__init__()
         self.config = config
         goals = torch.as_tensor(np.asarray(goals), dtype=torch.float32)
-        fixed = (config.inputs.fixed_offset if config.inputs.context_search == "fixed_offset"
-                 else None)
+        inputs = config.inputs
+        fixed = (dict(map=inputs.fixed_offset, lidar=inputs.lidar_fixed_offset)
+                 if inputs.context_search == "fixed_offset" else None)
         self.encoder = MGTREncoder(config.inputs, config.encoder)
         self.decoder = MGTRDecoder(config.encoder.d_model, config.decoder, goals,
                                    config.inputs.search_horizon, fixed)
