@@ -4,7 +4,7 @@ with the default command's settings, or with some of them changed, and score the
     python benchmarks/fit_town.py [--preset tiny] [--epochs N] [--learning-rate X]
         [--batch-size N] [--aux-weight X] [--velocity-weight X] [--grad-clip X]
         [--assignment nearest_goal|best_mode] [--decay-start N] [--decay-every N]
-        [--seed N] [--out DIR]
+        [--anchor line|previous] [--position-weight X] [--seed N] [--out DIR]
 
 Printed: how many targets end within 1 m of their true 8 s position with the best of the 6
 predicted modes, the sorted errors, and per decoder layer (``mgtr_ref.diagnostics``) how far the
@@ -17,6 +17,18 @@ vehicles share 8 goals and end where their goal is: the learning mode's residual
 depends on the sample. Auxiliary weight 0.02 or 0, no velocity term, no gradient clipping,
 learning rate 1e-3 or 1e-2, batch 2, an early decay, best-mode assignment, width 64: 15-18
 each. Only training longer helps: 300 epochs fit 18, 600 fit 27.
+
+Where the refinement is lost (tiny, seed 0, 150 epochs): the learning mode ends a median 0.93 m
+from the truth after decoder layer 1 and 1.47 m after layer 2, whose means are anchored on the
+straight line to layer 1's endpoint. ``--anchor previous`` (layer 2 refines layer 1's path): 15
+of 35 (layer 1 1.78 m, layer 2 1.70 m); with ``--position-weight 0.5`` as well: 19 (seed 1: 20),
+the learning mode a median 0.44 m (0.15 m) from the truth, but the targets that do not fit
+are vehicles whose learning mode stays 2-13 m off, most with a confident probability; weight 2:
+19. With the means' σ capped at 1 m (log σ ≤ 0, not an option: a probe of the NLL's σ²
+scaling) and ``--anchor previous``: 24 (seed 1: 20). On the quick protocol's map row
+(seeds 0, 1; one run each) ``--anchor previous --position-weight 0.5`` gave average mAP
+0.2529 / 0.2229 against 0.2559 / 0.2351 and minFDE 3.555 / 3.358 m against 3.497 / 3.498 m:
+no clear change, so neither is the default.
 """
 from __future__ import annotations
 
@@ -42,8 +54,11 @@ def _config(args):
              if v is not None}
     loss = {k: v for k, v in (("aux_weight", args.aux_weight),
                               ("velocity_weight", args.velocity_weight),
+                              ("position_weight", args.position_weight),
                               ("assignment", args.assignment)) if v is not None}
-    return replace(cfg, train=replace(cfg.train, **train), loss=replace(cfg.loss, **loss))
+    decoder = {"anchor": args.anchor} if args.anchor else {}
+    return replace(cfg, train=replace(cfg.train, **train), loss=replace(cfg.loss, **loss),
+                   decoder=replace(cfg.decoder, **decoder))
 
 
 def endpoint_errors(model, scenes) -> np.ndarray:
@@ -76,6 +91,8 @@ def main() -> None:
     ap.add_argument("--assignment", choices=["nearest_goal", "best_mode"])
     ap.add_argument("--decay-start", type=int)
     ap.add_argument("--decay-every", type=int)
+    ap.add_argument("--anchor", choices=["line", "previous"])
+    ap.add_argument("--position-weight", type=float)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--out", type=Path, help="run directory (default: a temporary one)")
     args = ap.parse_args()

@@ -172,6 +172,8 @@ def loss_shares(model: MGTR, batch: Batch) -> dict[str, dict[str, float]]:
     cfg = model.config.loss
     weights = {"aux": cfg.aux_weight, "gmm": cfg.gmm_weight, "velocity": cfg.velocity_weight,
                "cls": cfg.cls_weight}
+    if cfg.position_weight:                     # the optional σ-free position term
+        weights["position"] = cfg.position_weight
     weighted = {name: float(parts[name]) * w for name, w in weights.items()}
     total = sum(abs(v) for v in weighted.values()) or 1.0
     return {name: {"weighted": v, "share": abs(v) / total} for name, v in weighted.items()}

@@ -1,5 +1,6 @@
 """Decoder, losses, inference and the whole model (Sec. III-C, III-D), training and commands."""
 import copy
+from dataclasses import replace
 import json
 import warnings
 
@@ -14,7 +15,7 @@ from mgtr_ref.inputs.sample import collate, scene_samples
 from mgtr_ref.model.decoder import nearest_to_points
 from mgtr_ref.model.inference import nms, to_world
 from mgtr_ref.model.intention_goals import compute_goals, endpoints_by_type
-from mgtr_ref.model.losses import assign_modes, gmm_nll
+from mgtr_ref.model.losses import assign_modes, gmm_nll, mgtr_loss
 from mgtr_ref.model.mgtr import ABLATION_ROWS, MGTR, ablation, paper, tiny
 from mgtr_ref.predictions import Predictions
 from mgtr_ref.runtime import Precision, autocast
@@ -199,6 +200,52 @@ def test_decoder_outputs_have_the_documented_shapes(tiny_model):
     pred = model.predict(batch)
     assert pred.trajectory.shape == (b, 6, 80, 2)
     np.testing.assert_allclose(pred.score.sum(1), 1.0, rtol=1e-5)
+
+
+@pytest.mark.parametrize("anchor", ["line", "previous"])
+def test_decoder_means_start_from_their_anchor(tiny_model, anchor):
+    """With the regression heads' mean outputs zeroed, a layer's means are its anchor exactly:
+    the straight line to the query position ("line"), or the previous layer's means
+    ("previous", every layer after the first)."""
+    model, batch = tiny_model
+    model = copy.deepcopy(model).eval()
+    model.decoder.config = replace(model.decoder.config, anchor=anchor)
+    for head in model.decoder.reg_heads:
+        last = head[-1]
+        with torch.no_grad():
+            last.weight.view(80, 7, -1)[:, :2] = 0
+            last.bias.view(80, 7)[:, :2] = 0
+    with torch.no_grad():
+        dec = model(batch)[1]
+    fraction = torch.arange(1, 81) / 80
+    line = [fraction[:, None] * q[:, :, None] for q in dec.query_positions]  # (B, K, T, 2)
+    for j, traj in enumerate(dec.trajectories):
+        expected = dec.trajectories[j - 1][..., :2] if anchor == "previous" and j else line[j]
+        torch.testing.assert_close(traj[..., :2], expected)
+    with pytest.raises(ValueError, match="anchor"):
+        replace(model.decoder.config, anchor="goal")
+
+
+def test_position_term_is_the_l1_of_the_assigned_modes_positions(tiny_model):
+    """``position_weight``: the L1 of the assigned mode's means against the truth, summed over
+    valid steps, averaged over samples and layers, added to the total with its weight."""
+    model, batch = tiny_model
+    model = copy.deepcopy(model).eval()
+    with torch.no_grad():
+        enc, dec = model(batch)
+        goals = model.decoder.goals_for(batch.agent_types[:, 0])
+        off = mgtr_loss(batch, enc, dec, goals, model.config.loss)
+        on = mgtr_loss(batch, enc, dec, goals, replace(model.config.loss, position_weight=0.5))
+    future, mask = batch.agent_future[:, 0], batch.agent_future_mask[:, 0]
+    has = mask.any(1)
+    by_layer = []
+    for traj in dec.trajectories:
+        mode = assign_modes("nearest_goal", goals, traj, future, mask)
+        chosen = traj[torch.arange(len(mode)), mode, :, :2]
+        l1 = ((chosen - future[..., :2]).abs().sum(-1) * mask).sum(-1)
+        by_layer.append(l1[has].mean())
+    torch.testing.assert_close(on["position"], torch.stack(by_layer).mean())
+    torch.testing.assert_close(on["total"], off["total"] + 0.5 * on["position"])
 
 
 def test_every_parameter_gets_a_gradient(tiny_model):

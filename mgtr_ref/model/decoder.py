@@ -30,6 +30,10 @@ and, afterwards, the endpoint predicted for that mode by the previous layer. Eac
 
    so that at initialisation each mode runs at constant speed towards its own query position
    and the head learns a residual of metres, not the 40 m of a long path (see deviations).
+   ``DecoderConfig.anchor = "previous"`` anchors every layer after the first on the previous
+   layer's means instead (detached), :math:`\\mu^j_t = \\mu^{j-1}_t + \\Delta\\mu^j_t`, so that a
+   layer refines the path it was given rather than re-learning its bend around a straight
+   line to its endpoint (``benchmarks/fit_town.py --anchor``).
 
 The query positional embedding is learned: an MLP of the sine encoding of the query position.
 The query position and the path of ``η`` come from the previous layer **detached**: each
@@ -81,6 +85,11 @@ class DecoderConfig:
     future_steps: int = 80          # T
     num_modes: int = 6              # trajectories kept by NMS (the challenge's 6)
     nms_distance: tuple[float, float, float] = (2.5, 2.5, 2.5)  # m per type veh/ped/cyc (MTR)
+    anchor: str = "line"            # "line": t/T q; "previous": the last layer's means (ours)
+
+    def __post_init__(self) -> None:
+        if self.anchor not in ("line", "previous"):
+            raise ValueError(f"anchor must be 'line' or 'previous', got {self.anchor!r}")
 
 
 @dataclass
@@ -227,7 +236,10 @@ class MGTRDecoder(nn.Module):
             pe = self.query_pe(sine_encoding(position, tokens.shape[-1]))    # (B, K, C)
             content = layer(content, pe, context, keys, enc.agent_tokens[:, 0])
             gmm = reg(content).view(*content.shape[:2], cfg.future_steps, GMM_CHANNELS)
-            anchor = self.anchor_fraction[:, None] * position[:, :, None]   # (B, K, T, 2)
+            if cfg.anchor == "previous" and out.trajectories:               # refine its path
+                anchor = out.trajectories[-1][..., MEAN].detach()
+            else:
+                anchor = self.anchor_fraction[:, None] * position[:, :, None]  # (B, K, T, 2)
             gmm = torch.cat([gmm[..., MEAN] + anchor, gmm[..., 2:]], -1)     # μ_t = t/T q + Δμ
             out.logits.append(cls(content)[..., 0])
             out.trajectories.append(gmm)

@@ -19,6 +19,10 @@ batch whose target has a valid future step.
   with ``log σ`` clipped to [-1.609, 5] (σ from 0.2 m to 148 m) and ``ρ`` to [-0.5, 0.5], as MTR.
 * ``L_vel``: L1 of that mode's velocities (MTR; weight 0.5).
 * ``L_cls``: cross-entropy of the logits ``p`` with the assigned mode as the class.
+* ``L_pos`` (ours, weight ``position_weight``, 0 by default: off): the L1 of that mode's
+  positions, summed over valid steps, the positions' counterpart of ``L_vel``. Its gradient
+  does not shrink as σ grows, where the NLL's on μ is divided by σ²
+  (``benchmarks/fit_town.py --position-weight``).
 * ``L_aux``: the L1 future-state loss of all agents, summed over steps like ``L_GMM`` and
   ``L_vel`` (``future_state.future_state_loss``).
 
@@ -59,6 +63,7 @@ class LossConfig:
     velocity_weight: float = 0.5     # (MTR)
     cls_weight: float = 1.0
     aux_weight: float = 1.0
+    position_weight: float = 0.0     # L1 of the mode's positions, σ-free (ours; 0: off)
     assignment: str = "nearest_goal"  # or "best_mode"
 
     def __post_init__(self) -> None:
@@ -107,6 +112,8 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
     has_future = (mask.sum(1) > 0).float()                                 # (B,)
     denom = has_future.sum().clamp(min=1)
     parts = {"gmm": 0.0, "velocity": 0.0, "cls": 0.0}
+    if config.position_weight:                  # logged only where it is on
+        parts["position"] = 0.0
     for logits, trajectory in zip(dec.logits, dec.trajectories, strict=True):  # every layer
         logits, trajectory = logits.float(), trajectory.float()           # fp32 under autocast
         mode = assign_modes(config.assignment, goals, trajectory.detach(), future,
@@ -115,11 +122,16 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
         gmm = gmm_nll(chosen, future[..., FUTURE_POSITION], mask)
         vel = ((chosen[..., VELOCITY] - future[..., FUTURE_VELOCITY]).abs().sum(-1) * mask
                ).sum(-1)
+        pos = ((chosen[..., MEAN] - future[..., FUTURE_POSITION]).abs().sum(-1) * mask
+               ).sum(-1)
         cls = torch.nn.functional.cross_entropy(logits, mode, reduction="none")
-        for name, value in (("gmm", gmm), ("velocity", vel), ("cls", cls)):
+        for name, value in (("gmm", gmm), ("velocity", vel), ("cls", cls), ("position", pos)):
+            if name not in parts:
+                continue
             parts[name] = parts[name] + (value * has_future).sum() / denom / len(dec.logits)
     aux = future_state_loss(enc.future_states.float(), batch.agent_future, batch.agent_future_mask,
                             batch.agent_token_mask)
     total = (config.gmm_weight * parts["gmm"] + config.velocity_weight * parts["velocity"]
-             + config.cls_weight * parts["cls"] + config.aux_weight * aux)
+             + config.cls_weight * parts["cls"] + config.aux_weight * aux
+             + config.position_weight * parts.get("position", 0.0))
     return {"total": total, "aux": aux, **parts}
