@@ -28,6 +28,7 @@ chapters:
         sections:
           - file: results/lidar-control/p1/results
           - file: results/lidar-control/p0/results
+          - file: results/lidar-control/p1-lidar-at-agent/results
   - file: deviations
   - file: reference
   - file: womd_metrics
