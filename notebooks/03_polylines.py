@@ -158,6 +158,42 @@ with torch.no_grad():
 print("largest change after shuffling the steps:", float((shuffled - tokens).abs().max()))
 
 # %% [markdown]
+# ## Implement it
+# Now write two pieces of this notebook yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **03.i1**: masked max-pool of a polyline's point features.
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def masked_max(x, mask):
+    """Max over the points of the valid ones: x (..., N, C) float, mask (..., N) bool ->
+    (..., C). A polyline without a valid point gives zeros. (torch)"""
+    ...  # your code here
+
+
+check_code("03.i1", masked_max)
+
+# %% [markdown]
+# **03.i2**: world positions into a target agent's frame.
+
+# %%
+def to_agent_frame(points, origin, heading):
+    """points (..., 3) world xyz, origin (3,) the agent's position, heading (rad, CCW
+    from +x) -> (..., 3) float32: the agent at the origin, facing +x. (numpy)"""
+    ...  # your code here
+
+
+check_code("03.i2", to_agent_frame)
+
+# %% [markdown]
 # ## Summary
 # * Γ moves every input into the target agent's frame: origin at the agent, x along its heading.
 # * Each agent history is a polyline of $T_h = 11$ points with 30 features; missing steps are

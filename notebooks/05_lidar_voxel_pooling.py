@@ -166,6 +166,32 @@ print("5 voxels -> tokens of shape", tuple(tokens.shape))
 print("their centres in the target's frame:\n", np.round(local[:, CENTRE_SLICE], 2))
 
 # %% [markdown]
+# ## Implement it
+# Now write the pooling of Eq. (2) yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **05.i1**: average-pooling voxels to a coarser granularity (Eq. 2).
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def pool(keys, features, factor):
+    """keys (V, 3) int voxel indices (x, y, height bin), features (V, F) float32 ->
+    (pooled keys (V', 3), features (V', F) float32): every factor x factor block of
+    cells in x and y (height bins apart) averages the voxels it holds. Rows in any
+    order. (numpy)"""
+    ...  # your code here
+
+
+check_code("05.i1", pool)
+
+# %% [markdown]
 # ## Summary
 # * Voxel features: 32 network features + 22 predicted-class slots + 3 centre coordinates = 57.
 # * Average pooling over the non-empty voxels of each 0.8 m or 1.6 m cell of length and width

@@ -143,6 +143,43 @@ dropped = np.setdiff1d(np.arange(len(d)), kept)
 print(f"farthest kept {d[kept].max():.2f} m <= nearest dropped {d[dropped].min():.2f} m")
 
 # %% [markdown]
+# ## Implement it
+# Now write the context search yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **06.i1**: the search centre, motion-aware and fixed-offset.
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def search_centre(position, heading, velocity, config):
+    """(2,) world xy where the agent looks for its map tokens: position + tau v with
+    config.context_search == 'motion_aware' (tau = config.search_horizon), or
+    config.fixed_offset (ahead, left) turned by the heading. (numpy)"""
+    ...  # your code here
+
+
+check_code("06.i1", search_centre)
+
+# %% [markdown]
+# **06.i2**: the nearest tokens to the centre.
+
+# %%
+def nearest_tokens(token_xy, centre, count):
+    """Indices of the count tokens nearest to centre (ground-plane distance), nearest
+    first: token_xy (T, 2), centre (2,) -> (min(T, count),) int64. (numpy)"""
+    ...  # your code here
+
+
+check_code("06.i2", nearest_tokens)
+
+# %% [markdown]
 # ## Summary
 # * Each agent keeps the $\tilde N_m$ map and $\tilde N_l$ LiDAR tokens nearest to a search centre,
 #   over all granularities together.

@@ -253,6 +253,58 @@ before = future_state_loss(untrained.future_states, batch.agent_future,
 print(f"L1 future loss on this scene: untrained {before.item():.1f}, trained {loss.item():.1f}")
 
 # %% [markdown]
+# ## Implement it
+# Now write the encoder's attention and its positional encoding yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **07.i1**: masked softmax.
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def masked_softmax(scores, valid):
+    """Softmax over the last dim of the allowed keys only: scores (..., Q, S), valid
+    (..., Q, S) bool -> (..., Q, S); a query with no allowed key gets all zeros.
+    (torch)"""
+    ...  # your code here
+
+
+check_code("07.i1", masked_softmax)
+
+# %% [markdown]
+# **07.i2**: one head of k-nearest-neighbour attention (Eq. 3).
+
+# %%
+def knn_attention_head(q, k, v, index, valid):
+    """Each token attends to its K neighbours only: q, k, v (N, d); index (N, K) the
+    neighbours' rows; valid (N, K) bool -> (N, d): softmax over the valid neighbours
+    of q . k / sqrt(d), times their v. (torch)"""
+    ...  # your code here
+
+
+check_code("07.i2", knn_attention_head)
+
+# %% [markdown]
+# **07.i3**: the sine positional encoding.
+
+# %%
+def sine_encoding(xy, dim):
+    """(..., 2) positions in metres -> (..., dim), dim divisible by 4: for y then x, dim/2
+    channels alternating sin and cos of 2 pi p / 10000^(2 floor(j/2) / (dim/2)),
+    j = 0 .. dim/2 - 1, the sines at even j and the cosines at odd j; [PE(y), PE(x)].
+    (torch)"""
+    ...  # your code here
+
+
+check_code("07.i3", sine_encoding)
+
+# %% [markdown]
 # ## Summary
 # * Each token attends to its $k$ nearest tokens, $Nk$ weights instead of $N^2$; the layer
 #   computes them in the form that is cheaper and keeps no more memory ($O(NkC)$ at most).

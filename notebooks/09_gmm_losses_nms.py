@@ -231,6 +231,57 @@ fig.tight_layout()
 plt.show()
 
 # %% [markdown]
+# ## Implement it
+# Now write the loss's Gaussian term, its assignment and the NMS yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **09.i1**: the bivariate Gaussian NLL with its clipping.
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def gmm_nll(params, target, mask):
+    """params (N, T, 5): mu_x, mu_y, log sigma_x, log sigma_y, rho; target (N, T, 2); mask
+    (N, T) bool -> (N,): the negative log-likelihood, log 2 pi included, summed over
+    valid steps, with log sigma clipped to [-1.609, 5] and rho to [-0.5, 0.5]. (torch)"""
+    ...  # your code here
+
+
+check_code("09.i1", gmm_nll)
+
+# %% [markdown]
+# **09.i2**: hard assignment to the nearest intention goal.
+
+# %%
+def nearest_goal(goals, future, mask):
+    """goals (B, K, 2), future (B, T, 4) true x, y, vx, vy, mask (B, T) bool -> (B,)
+    int64: the goal nearest to each sample's last valid true position. (torch)"""
+    ...  # your code here
+
+
+check_code("09.i2", nearest_goal)
+
+# %% [markdown]
+# **09.i3**: greedy non-maximum suppression of endpoints.
+
+# %%
+def nms(probs, endpoints, threshold, num_modes):
+    """probs (B, K), endpoints (B, K, 2), threshold (B,) m -> (B, num_modes) int64:
+    repeatedly pick the most probable mode not yet picked and not within threshold
+    of a picked one's endpoint; when none is left, the most probable not yet picked.
+    (torch)"""
+    ...  # your code here
+
+
+check_code("09.i3", nms)
+
+# %% [markdown]
 # ## Summary
 # * Each mode is a sequence of 2-D Gaussians; the GMM loss is their exact negative
 #   log-likelihood (checked against `torch.distributions`).

@@ -270,6 +270,32 @@ ax.set_title("predicted boxes at 2 Hz (red: overlapping the grey parked car), st
 plt.show()
 
 # %% [markdown]
+# ## Implement it
+# Now write one step of mAP yourself. Each cell below holds a stub with its docstring and
+# shapes: fill in its body and run the cell. `check_code` runs your function and the
+# package's on the same random inputs, a few kinds of case each, and says whether they
+# agree or what differs (an error, the kind of result, the shape, the values, the case
+# where they differ, the gradient), never the package's values. As committed the stubs
+# are empty, so the checks say so.
+
+# %% [markdown]
+# **10.i1**: average precision of one bucket.
+
+# %%
+from mgtr_ref.implement import check_code
+
+
+def average_precision(confidence, is_tp, num_gt):
+    """confidence (S,), is_tp (S,) bool, num_gt ground truths -> float: sort by confidence
+    (false positives first on ties), precision and recall at each sample, and sum
+    p (r - r_prev) over the points of the precision envelope (each point whose
+    precision is above every later one's, and the last). (numpy)"""
+    ...  # your code here
+
+
+check_code("10.i1", average_precision)
+
+# %% [markdown]
 # ## Summary
 # * The evaluator scores 2 Hz points; 10 Hz predictions are subsampled (`traj[:, :, 4::5]`).
 # * Statistics are pooled over all agents of a type in all scenes, not averaged per scene.
