@@ -22,9 +22,8 @@ from typing import Callable
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-HANDMADE = ROOT / "data_samples" / "handmade_intersection.tfrecord"
-TOWN = ROOT / "data_samples" / "town" / "samples.tfrecord-00000-of-00001"
+from mgtr_ref.course import HANDMADE, TOWN
+
 
 
 def _data(path: Path) -> Path:

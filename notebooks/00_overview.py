@@ -53,17 +53,15 @@
 import inspect
 import platform
 from importlib.metadata import version
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
 from mgtr_ref.model.pretrained import checkpoint_path
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
-TOWN = Path("../data_samples/town/samples.tfrecord-00000-of-00001")
+rng = setup()
 print("python", platform.python_version(), "| torch", torch.__version__, "| numpy",
       np.__version__, "| mgtr_ref", version("mgtr_ref"))
 assert TOWN.exists(), f"{TOWN} is missing: run this notebook from notebooks/ of the repository"

@@ -45,9 +45,9 @@ import inspect
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import HANDMADE, TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## Reading a file
@@ -59,7 +59,7 @@ rng = seed_everything(0)
 from mgtr_ref.cli import scenario_summary
 from mgtr_ref.io import read_scenarios
 
-scenes = read_scenarios("../data_samples/handmade_intersection.tfrecord")
+scenes = read_scenarios(HANDMADE)
 scene = scenes[0]
 print(len(scenes), "scenes; the first one:")
 summary = scenario_summary(scene)
@@ -96,7 +96,7 @@ import struct
 
 from mgtr_ref.io.tfrecord import masked_crc32c
 
-raw = open("../data_samples/handmade_intersection.tfrecord", "rb").read(12)
+raw = open(HANDMADE, "rb").read(12)
 length, length_crc = struct.unpack("<QI", raw)
 print("first record:", length, "bytes of data")
 print("length checksum matches:", masked_crc32c(raw[:8]) == length_crc)
@@ -142,7 +142,6 @@ from mgtr_ref.io import womd_lidar
 from mgtr_ref.io.tfrecord import iter_records
 from mgtr_ref.io.womd_schema import ScenarioProto
 
-TOWN = "../data_samples/town/samples.tfrecord-00000-of-00001"
 stored = ScenarioProto.FromString(next(iter_records(TOWN)).data)
 frames = list(stored.compressed_frame_laser_data)
 print(len(frames), "frames; lasers in each:", [names for names, _ in womd_lidar.frame_summary(frames)])

@@ -38,9 +38,9 @@ from collections import Counter
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## 1. A road network, and what its map shows
@@ -171,7 +171,7 @@ from mgtr_ref.io import read_scenarios
 from mgtr_ref.town.stats import scene_effects
 from mgtr_ref.viz import draw_scenario
 
-scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+scenes = read_scenarios(TOWN)
 predict = Counter(int(s.tracks.object_types[r.track_index]) for s in scenes
                   for r in s.tracks_to_predict)
 print(len(scenes), "scenes; tracks to predict per type (1 vehicle, 2 pedestrian, 3 cyclist):",

@@ -41,9 +41,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import doc_part, seed_everything
+from mgtr_ref.course import HANDMADE, setup
+from mgtr_ref.utils import doc_part
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## The agent frame Γ
@@ -58,7 +59,7 @@ from mgtr_ref.inputs.agent_polylines import agent_polylines, target_frame
 from mgtr_ref.inputs.config import paper
 from mgtr_ref.io import read_scenarios
 
-scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
+scene = read_scenarios(HANDMADE)[0]
 cfg = paper()
 # The track to predict whose heading is furthest from the world's x axis.
 headings = {r.track_index: abs(np.sin(scene.tracks.states[r.track_index, 10, 6] / 2))

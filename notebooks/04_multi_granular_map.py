@@ -38,9 +38,10 @@ import inspect
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mgtr_ref.utils import doc_part, seed_everything
+from mgtr_ref.course import HANDMADE, setup
+from mgtr_ref.utils import doc_part
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## Even resampling, then cutting
@@ -65,7 +66,7 @@ from mgtr_ref.inputs.config import paper
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.scenario import LaneCenter
 
-scene = read_scenarios("../data_samples/handmade_intersection.tfrecord")[0]
+scene = read_scenarios(HANDMADE)[0]
 cfg = paper()
 maps = map_polylines(scene, cfg)
 print("map features:", len(scene.map_features))

@@ -1,4 +1,3 @@
-
 # %% [markdown]
 # # 5. LiDAR voxels and their pooling into multi-granular tokens
 #
@@ -32,15 +31,15 @@ import torch
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Rectangle
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %%
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.scenario import LidarClass
 
-scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
+scene = read_scenarios(TOWN)[0]
 sweep = scene.lidar
 print("scene", scene.scenario_id, " points (N, 4):", sweep.points.shape)
 print("classes present:", [LidarClass(c).name for c in np.unique(sweep.labels)])

@@ -40,9 +40,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import doc_part, seed_everything
+from mgtr_ref.course import ROOT, TOWN, setup
+from mgtr_ref.utils import doc_part
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## From points to voxels
@@ -59,7 +60,7 @@ from mgtr_ref.scenario import LidarClass
 print(doc_part(voxelize_module, "The paper's extractor", "Labels (training)"))
 
 # %%
-scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+scenes = read_scenarios(TOWN)
 scene = max(scenes, key=lambda s: len(np.unique(s.lidar.labels)))   # the most varied sweep
 sweep = scene.lidar
 grid = VoxelGrid()
@@ -196,7 +197,7 @@ from pathlib import Path
 
 from mgtr_ref.lidar_net.av2 import read_av2_sweep
 
-log = Path("../../shared/data/real/av2/sensor_7fab2350")
+log = ROOT.parent / "shared" / "data" / "real" / "av2" / "sensor_7fab2350"  # beside the clone
 if log.exists():
     real = read_av2_sweep(sorted((log / "sensors" / "lidar").glob("*.feather"))[0])
     real_out = extract(real)

@@ -41,9 +41,9 @@ from dataclasses import replace
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %%
 from mgtr_ref.inputs.context_search import nearest_tokens, search_centre
@@ -77,7 +77,7 @@ from mgtr_ref.inputs.map_polylines import map_polylines
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.scenario import ObjectType
 
-scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[4]
+scene = read_scenarios(TOWN)[4]
 types, states = scene.tracks.object_types, scene.tracks.states
 targets = [r.track_index for r in scene.tracks_to_predict]
 walker = next(t for t in targets if types[t] == ObjectType.PEDESTRIAN)

@@ -40,9 +40,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # We look inside a **trained** encoder: the shipped full model (`load_checkpoint("pretrained")`,
@@ -56,7 +56,7 @@ from mgtr_ref.training import load_checkpoint
 
 model = load_checkpoint("pretrained")
 encoder, inputs = model.encoder, model.config.inputs
-scene = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
+scene = read_scenarios(TOWN)[0]
 batch = collate(scene_samples(scene, inputs), inputs)
 tokens, positions, mask = encoder.tokens(batch)
 print("tokens (B, N, C):", tuple(tokens.shape), " real tokens in sample 0:", int(mask[0].sum()))

@@ -40,9 +40,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import HANDMADE, TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## K-means goals per agent type
@@ -121,7 +121,7 @@ from mgtr_ref.inputs.sample import collate, scene_samples
 from mgtr_ref.io import read_scenarios
 from mgtr_ref.model.mgtr import MGTR, tiny
 
-town = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")[0]
+town = read_scenarios(TOWN)[0]
 cfg = tiny()
 batch = collate(scene_samples(town, cfg.inputs), cfg.inputs)
 untrained = MGTR(cfg, torch.from_numpy(goals[:, ::8].copy())).eval()
@@ -162,7 +162,7 @@ from dataclasses import replace
 
 from mgtr_ref.training import read_all, train
 
-data = ["../data_samples/handmade_intersection.tfrecord"]
+data = [HANDMADE]
 cfg = tiny()
 cfg = replace(cfg, decoder=replace(cfg.decoder, num_layers=3))
 with tempfile.TemporaryDirectory() as run:
@@ -230,7 +230,7 @@ from mgtr_ref.diagnostics import layer_refinement, prediction_change
 from mgtr_ref.training import load_checkpoint
 
 shipped = load_checkpoint("pretrained")
-town = read_all(["../data_samples/town/samples.tfrecord-00000-of-00001"])
+town = read_all([TOWN])
 town_batch = collate([s for sc in town for s in scene_samples(sc, shipped.config.inputs)],
                      shipped.config.inputs)
 for j, layer in enumerate(layer_refinement(shipped, town_batch), 1):

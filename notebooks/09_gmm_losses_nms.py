@@ -39,9 +39,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import HANDMADE, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## The bivariate Gaussian and its negative log-likelihood
@@ -164,7 +164,7 @@ print("picked candidates:", picks.tolist())
 from mgtr_ref.model.mgtr import tiny
 from mgtr_ref.training import predict_scenarios, read_all, train
 
-data = ["../data_samples/handmade_intersection.tfrecord"]
+data = [HANDMADE]
 with tempfile.TemporaryDirectory() as run:
     model = train(tiny(), data, run, progress=False)
 losses = [h["loss"] for h in model.history]

@@ -34,14 +34,14 @@
 import tempfile
 from pathlib import Path
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import TOWN, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %%
 from mgtr_ref.io import read_scenarios, write_scenarios
 
-scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+scenes = read_scenarios(TOWN)
 town = [s.scenario_id.split("-")[-1].split("_")[0] for s in scenes]   # "town0003" etc.
 towns = sorted(set(town))
 test_towns = set(towns[-1:])                                     # the last town is held out

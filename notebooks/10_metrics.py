@@ -44,9 +44,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
-from mgtr_ref.utils import seed_everything
+from mgtr_ref.course import HANDMADE, setup
 
-rng = seed_everything(0)
+rng = setup()
 
 # %% [markdown]
 # ## 1. Scoring predictions on scenes
@@ -61,7 +61,7 @@ from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.metrics.synthetic import noisy_predictions
 from mgtr_ref.predictions import Predictions
 
-scenes = read_scenarios("../data_samples/handmade_intersection.tfrecord")
+scenes = read_scenarios(HANDMADE)
 sid, tid, traj = [], [], []
 for scene in scenes:
     for req in scene.tracks_to_predict:

@@ -35,6 +35,7 @@
 
 # %%
 import json
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -42,9 +43,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from mgtr_ref.ablation import PAPER_TABLE_III, PROTOCOLS, ROW_TITLES
+from mgtr_ref.course import RESULTS, TOWN, setup
 from mgtr_ref.model.mgtr import ABLATION_ROWS
 
-RESULTS = Path("../book/results")
+rng = setup()
 
 # %% [markdown]
 # ## 1. What each row changes
@@ -273,8 +275,8 @@ for row in rows[1:]:
 # %%
 from mgtr_ref.ablation.plan import plan
 
-for effect in (0.01, 0.005):
-    answer = plan(RESULTS / name, effect, scenes=(500, 2000))
+for effect in (0.01, 0.005):   # the folder as a path from here, to print it short
+    answer = plan(Path(os.path.relpath(RESULTS / name)), effect, scenes=(500, 2000))
     print()
 
 # %% [markdown]
@@ -333,7 +335,7 @@ from mgtr_ref.ablation.runner import run_ablation
 
 work = Path(tempfile.mkdtemp())
 (work / "data").mkdir()
-town = Path("../data_samples/town/samples.tfrecord-00000-of-00001")
+town = TOWN
 for split in ("train", "test"):
     (work / "data" / f"{split}.tfrecord-00000-of-00001").write_bytes(town.read_bytes())
 tiny = Protocol("notebook", train_scenes=12, test_scenes=4, epochs=1, seeds=(0,),

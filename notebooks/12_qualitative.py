@@ -43,7 +43,10 @@ from mgtr_ref.io import read_scenarios
 from mgtr_ref.metrics.evaluate import evaluate_predictions
 from mgtr_ref.model.pretrained import provenance
 from mgtr_ref.training import load_checkpoint, predict_scenarios
+from mgtr_ref.course import TOWN, setup
 from mgtr_ref.viz import draw_scenario
+
+rng = setup()
 
 # %% [markdown]
 # ## 1. The two models
@@ -75,7 +78,7 @@ for row, model in models.items():
 # chosen to flatter one.
 
 # %%
-scenes = read_scenarios("../data_samples/town/samples.tfrecord-00000-of-00001")
+scenes = read_scenarios(TOWN)
 tracks = [subset_tracks(s) for s in scenes]
 print(f"rules: walkable share >= {WALK_SHARE}, cones within {NEAR_WORKS} m")
 for subset in ("pedestrian_unmapped", "vehicle_construction"):
