@@ -32,14 +32,14 @@
 # |---|---|---|
 # | 01 scenes, 02 the sample town | `mgtr_ref.scenario`, `mgtr_ref.io`, `mgtr_ref.town` | Sec. IV-A |
 # | 03 agent polylines | `mgtr_ref.inputs.agent_polylines`, `mgtr_ref.model.polyline_encoder` | Sec. III-A.1, Eq. 1 |
-# | 04 multi-granular map | `mgtr_ref.inputs.map_polylines` | Sec. III-A.1, Eq. 2 |
-# | 05, 05b LiDAR voxels and their extractor | `mgtr_ref.inputs.lidar_voxels`, `mgtr_ref.lidar_net` | Sec. III-A.2 |
+# | 04 multi-granular map | `mgtr_ref.inputs.map_polylines` | Sec. III-A.1, Eq. 1 |
+# | 05, 05b LiDAR voxels and their extractor | `mgtr_ref.inputs.lidar_voxels`, `mgtr_ref.lidar_net` | Sec. III-A.2, Eq. 2 |
 # | 06 motion-aware context search | `mgtr_ref.inputs.context_search` | Sec. III-A.3 |
 # | 07 local-attention encoder, future states | `mgtr_ref.model.encoder`, `local_attention`, `future_state` | Sec. III-B, Eqs. 3-4 |
 # | 08 intention goals, decoder | `mgtr_ref.model.intention_goals`, `decoder` | Sec. III-C, Eqs. 5-8 |
 # | 09 GMM heads, losses, NMS | `mgtr_ref.model.losses`, `inference` | Sec. III-C.3, III-D |
 # | 10 the Waymo metrics | `mgtr_ref.metrics` | Sec. IV-A |
-# | 11 Table III, 12 qualitative results | `mgtr_ref.ablation`, `mgtr_ref.demo` | Sec. IV-C, Fig. 3 |
+# | 11 Table III, 12 qualitative results | `mgtr_ref.ablation`, `mgtr_ref.demo` | Sec. IV-E (Table III), IV-D (Fig. 3) |
 #
 # The book adds the [deviations](../deviations.md) (every choice the paper leaves open), the
 # [glossary](../glossary.md) (the paper's symbols and the code's names) and the formats.
@@ -135,7 +135,9 @@ print("scene", scene.scenario_id, "| tracks (A, L, 9):", scene.tracks.states.sha
 # %% [markdown]
 # **Samples** (notebooks 3 to 6). One sample per agent to predict, everything in *that agent's*
 # frame: its neighbours' polylines, the map polylines and the LiDAR voxels that the context
-# search keeps. `collate` pads the samples of a batch to the same sizes.
+# search keeps. `collate` pads the samples of a batch to the same sizes: `A` is the most agents
+# any sample of the batch has (8 here), not the preset's cap (32 for `small`, the picture's
+# `A`). Padded rows are masked out everywhere.
 
 # %%
 from mgtr_ref.inputs.sample import collate, scene_samples
@@ -199,6 +201,14 @@ for name, guess in (("MGTR (shipped)", predictions),
     metrics = evaluate_predictions([scene], guess)
     print(f"{name:>18}: " + "  ".join(f"{m} {metrics.average(m):.2f}"
                                       for m in ("minADE", "minFDE", "MissRate", "mAP")))
+
+# %% [markdown]
+# On this one scene the shipped model has a *worse* minADE than constant velocity (2.72 m
+# against 2.35 m), the same minFDE, and a lower miss rate and a far higher mAP. Part of that
+# mAP is only ranked scores: constant velocity's six modes are one path with equal scores.
+# The model is small and briefly trained, and it uses little of its context: removing its
+# LiDAR moves its endpoints by centimetres (`benchmarks/context_use.py`). Notebook 9b compares
+# the two on held-out towns, and notebook 11 on 500 test scenes.
 
 # %% [markdown]
 # ## `MGTR.forward`, line by line

@@ -148,20 +148,24 @@ plt.show()
 # ## Into tokens, in the agent frame
 # For a target agent, the selected voxels' centres go through Γ (the centre slots are replaced
 # by the agent-frame centre), and the MLP of each granularity turns the 57 numbers into a
-# $C$-d token.
+# $C$-d token. Below, the 5 voxels nearest to a target. Two of them can share a centre: a
+# 1.6 m voxel whose points all lie in one 0.8 m voxel has that voxel's centre.
 
 # %%
 from mgtr_ref.inputs.agent_polylines import target_frame
+from mgtr_ref.inputs.context_search import nearest_tokens
 from mgtr_ref.inputs.lidar_voxels import LidarVoxels
 from mgtr_ref.model.polyline_encoder import mlp
 
 print(inspect.getsource(LidarVoxels.in_frame))
 target = scene.tracks_to_predict[0].track_index
-local = voxels.in_frame(target_frame(scene, target), np.arange(5))
+here = scene.tracks.states[target, scene.current_time_index, :2]
+nearest = nearest_tokens(voxels.positions[:, :2], here, 5)    # the 5 voxels nearest to it
+local = voxels.in_frame(target_frame(scene, target), nearest)
 token_mlp = mlp([57, 64, 32], final_activation=False)
 with torch.no_grad():
     tokens = token_mlp(torch.from_numpy(local))
-print("5 voxels -> tokens of shape", tuple(tokens.shape))
+print("the 5 voxels nearest to the target -> tokens of shape", tuple(tokens.shape))
 print("their centres in the target's frame:\n", np.round(local[:, CENTRE_SLICE], 2))
 
 # %% [markdown]

@@ -240,7 +240,10 @@ else:
 #   simulator-to-real gap, not a bug.
 #
 # ## Exercises
-# 1. Train a network with `--epochs 5` and compare its per-class IoU with the shipped one.
+# 1. Train a network for 5 epochs and compare its per-class IoU with the shipped one. Make
+#    the sweeps and train it in a terminal, as the README's section *The LiDAR extractor*
+#    does, with `--epochs 5` and another `--out` (simulating the 576 sweeps takes a few minutes
+#    on 2 cores). Then load it with `load_extractor(path)`.
 # 2. Which classes does the network confuse most? Print the largest off-diagonal entries of
 #    `confusion(net, ...)`.
 # 3. Replace the predicted one-hot with the one-hot of the true labels and think about what

@@ -151,7 +151,10 @@ for origin in (0.0, 37.0):
 # %% [markdown]
 # The two rows are equal: only the offset matters, not where the pair is. The product is
 # largest for the same place ($d/2$) and falls fastest within the first metre, where the short
-# wavelengths stop agreeing; the long ones keep it falling slowly over tens of metres.
+# wavelengths stop agreeing. Beyond that it no longer falls steadily: from 23.0 at 20 m it
+# rises again to 24.3 at 50 m, where some middle wavelengths come back into phase. So the dot
+# product ranks near against far only roughly. The attention learns its own use of the
+# encoding through $W_Q$ and $W_K$.
 
 # %% [markdown]
 # ## The local layer
@@ -319,4 +322,6 @@ check_code("07.i3", sine_encoding)
 #    `dense_attention(layer, tokens, pe, mask)`.
 # 2. Why is κ computed once rather than in every layer? What would change if it used the
 #    refined token features instead of positions?
-# 3. Which neighbours does a LiDAR token at the edge of the scene get?
+# 3. Take the LiDAR token of the batch's first sample that lies farthest from the target
+#    (`positions`, and its row of `index` from the cell that calls `knn`). Of what kinds
+#    (agent, map, LiDAR) are its k neighbours, and how far away are they?

@@ -154,8 +154,9 @@ print(source[source.index("        for layer"):])
 
 # %% [markdown]
 # ## How the queries move through the layers
-# A `tiny` model (8 goals, 2 decoder layers) trained briefly on the included scenes. Each
-# query starts at its goal (layer 1); layer 2 starts from the endpoint layer 1 predicted.
+# A `tiny` model (8 goals; 3 decoder layers here instead of its 2) trained briefly on the
+# included scenes. Each query starts at its goal (layer 1); each later layer starts from the
+# endpoint the layer before it predicted.
 
 # %%
 from dataclasses import replace
@@ -265,6 +266,8 @@ assert moves["lidar"] < moves["map"]
 #   token.
 #
 # ## Exercises
-# 1. Compute goals with `k=16`. Which manoeuvres lose their own goal first?
+# 1. Compute the goals with `compute_goals(endpoints, k=16)` instead of 64 and plot them over
+#    the endpoints as above. Which manoeuvres (turns, stops, straight on) lose their own goal
+#    first?
 # 2. Why does the first layer need no self-attention?
 # 3. Plot the η keys of one query at layer 1 and at the last layer: how do they move?

@@ -291,6 +291,7 @@ check_code("09.i3", nms)
 #   minFDE under 1 m); generalising to new scenes is a separate question.
 #
 # ## Exercises
-# 1. Train with `LossConfig(assignment="best_mode")`. How does the loss curve change?
+# 1. Train with the best-mode assignment: `cfg = replace(cfg, loss=replace(cfg.loss,
+#    assignment="best_mode"))` before `train(cfg, ...)`. How does the loss curve change?
 # 2. Set the NMS radius to 10 m for the picture above. How many clusters survive?
 # 3. Why are log σ and ρ clipped (see `LOG_SIGMA_RANGE`, `RHO_RANGE`)?

@@ -308,7 +308,8 @@ check_code("10.i1", average_precision)
 # 1. Set `noise=0.3` and then `noise=4` in section 1. Which metric saturates first?
 # 2. Make all six scores of every agent equal. What happens to mAP, and why (hint: ties put
 #    false positives first)?
-# 3. Find the speed at which a 2.5 m lateral error at 8 s starts to count as a hit.
+# 3. Find the current speed (in m/s) at which a 2.5 m lateral error at 8 s starts to count
+#    as a hit.
 #    Check: `mgtr_ref.exercises.check("10.3", answer)`.
 # 4. Replace the per-agent rescaling of section 5 by a rescaling per *object type*. Does mAP
 #    change? (Buckets never mix types.) Check: `mgtr_ref.exercises.check("10.4", True or False)`.
