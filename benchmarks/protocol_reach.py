@@ -16,9 +16,11 @@ weights: the model is untrained.
 Measured with ``small`` on the 16 sample-town scenes (35 targets): the map tokens reach 51.8 m
 from the search centre in the baseline row and 22.5 m in the others (both granularities share
 Ñ_m = 128), the nearest map token is 9.6 m from the target in the multi-granular rows (the
-fixed offset centres the search 30 m ahead), LiDAR reaches 10.0 / 8.3 m and reaches the
-target's token in 60 % / 80 % of the targets, 23 % / 39 % of the LiDAR tokens lie within
-3 m of the true path (the LiDAR row / motion-aware search). Ñ_m 384, Ñ_l 128: 52.5 m; the
+fixed offset centres the map search 30 m ahead), LiDAR reaches 7.6 / 8.3 m and reaches the
+target's token in 100 % / 80 % of the targets, 40 % / 39 % of the LiDAR tokens lie within
+3 m of the true path (the LiDAR row, whose LiDAR is searched around the agent / motion-aware
+search; with the LiDAR row's tokens 30 m ahead, as before ``lidar_fixed_offset``: 10.0 m,
+60 %, 23 %). Ñ_m 384, Ñ_l 128: 52.5 m; the
 paper's 768, 256, k = 32: 95.4 m. Run it alone for the step times.
 """
 from __future__ import annotations
