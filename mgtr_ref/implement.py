@@ -22,7 +22,7 @@ Deviations from the paper: none (teaching material).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -338,7 +338,7 @@ def _clone(value, grad: bool):
         return out.requires_grad_(grad and out.is_floating_point())
     if isinstance(value, np.ndarray):
         return value.copy()
-    return replace(value) if hasattr(value, "__dataclass_fields__") else value
+    return value                    # numbers and frozen configs: nothing to copy
 
 
 def _kind(value) -> str:

@@ -1,4 +1,5 @@
 """Shared fixtures: the included sample file and the real WOMD samples (skipped when absent)."""
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -6,6 +7,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_FILE = ROOT / "data_samples" / "handmade_intersection.tfrecord"
 REAL_WOMD = ROOT.parent / "shared" / "data" / "real" / "womd"
+
+
+def teacher_solutions():
+    """The teachers' worked solutions, ``book/teacher/solutions.py`` (not a package module)."""
+    spec = importlib.util.spec_from_file_location("solutions",
+                                                  ROOT / "book" / "teacher" / "solutions.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def real_file(name: str) -> Path:

@@ -1,24 +1,17 @@
 """Every checkable exercise: its hidden worked solution passes its check, a wrong answer does
 not, and the notebooks point students at the check."""
-import importlib.util
 from pathlib import Path
 
 import pytest
+
+from conftest import teacher_solutions
 
 from mgtr_ref.exercises import EXERCISES, check, describe, verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _solutions():
-    spec = importlib.util.spec_from_file_location("solutions",
-                                                  ROOT / "book" / "teacher" / "solutions.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.SOLUTIONS
-
-
-SOLUTIONS = _solutions()
+SOLUTIONS = teacher_solutions().SOLUTIONS
 
 
 def test_every_check_has_a_solution_and_every_solution_a_check():

@@ -1,27 +1,20 @@
 """Implement-it exercises: every worked solution passes its check, and typical mistakes are
 caught and named (the mask, the clipping, the gradient, the shape) without the package's
 values being shown."""
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from conftest import teacher_solutions
+
 from mgtr_ref.implement import TASKS, check_code, stub_of, verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _solutions():
-    spec = importlib.util.spec_from_file_location("solutions",
-                                                  ROOT / "book" / "teacher" / "solutions.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-SOLUTIONS = _solutions()
+SOLUTIONS = teacher_solutions()
 
 
 def test_every_task_has_a_solution_and_a_notebook_that_checks_it():
