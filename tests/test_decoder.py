@@ -202,11 +202,12 @@ def test_decoder_outputs_have_the_documented_shapes(tiny_model):
     np.testing.assert_allclose(pred.score.sum(1), 1.0, rtol=1e-5)
 
 
-@pytest.mark.parametrize("anchor", ["line", "previous"])
+@pytest.mark.parametrize("anchor", ["line", "previous", "kinematic"])
 def test_decoder_means_start_from_their_anchor(tiny_model, anchor):
     """With the regression heads' mean outputs zeroed, a layer's means are its anchor exactly:
-    the straight line to the query position ("line"), or the previous layer's means
-    ("previous", every layer after the first)."""
+    the straight line to the query position ("line"), the previous layer's means
+    ("previous", every layer after the first), or the path that leaves with the target's
+    current velocity and ends at the query position ("kinematic")."""
     model, batch = tiny_model
     model = copy.deepcopy(model).eval()
     model.decoder.config = replace(model.decoder.config, anchor=anchor)
@@ -217,13 +218,37 @@ def test_decoder_means_start_from_their_anchor(tiny_model, anchor):
             last.bias.view(80, 7)[:, :2] = 0
     with torch.no_grad():
         dec = model(batch)[1]
-    fraction = torch.arange(1, 81) / 80
-    line = [fraction[:, None] * q[:, :, None] for q in dec.query_positions]  # (B, K, T, 2)
-    for j, traj in enumerate(dec.trajectories):
-        expected = dec.trajectories[j - 1][..., :2] if anchor == "previous" and j else line[j]
+    s = (torch.arange(1, 81) / 80)[:, None]                                 # (T, 1)
+    velocity = batch.agent_features[:, 0, -1, VELOCITY][:, None, None]      # (B, 1, 1, 2)
+    for j, (q, traj) in enumerate(zip(dec.query_positions, dec.trajectories, strict=True)):
+        if anchor == "previous" and j:
+            expected = dec.trajectories[j - 1][..., :2]
+        elif anchor == "kinematic":
+            expected = s ** 2 * q[:, :, None] + 8.0 * s * (1 - s) * velocity
+        else:
+            expected = s * q[:, :, None]
         torch.testing.assert_close(traj[..., :2], expected)
     with pytest.raises(ValueError, match="anchor"):
         replace(model.decoder.config, anchor="goal")
+
+
+def test_kinematic_anchor_holds_constant_speed_and_uniform_braking(tiny_model):
+    """The kinematic anchor of a query placed where constant velocity ends (``q = v T``) is
+    constant velocity; placed at half of it, the uniform braking to rest that ends there; any
+    anchor leaves with the current velocity (its first 0.1 s step is ``v · 0.1 s`` to first
+    order) and ends on its query."""
+    model, _ = tiny_model
+    v = torch.tensor([[8.0, -1.5], [0.0, 0.0], [3.0, 0.4]])                 # (B, 2) m/s
+    t = torch.arange(1, 81) / 10.0                                          # s
+    cv = t[None, :, None] * v[:, None]                                      # (B, T, 2)
+    braking = (t - t ** 2 / 16.0)[None, :, None] * v[:, None]               # rest at 8 s
+    q = torch.stack([8.0 * v, 4.0 * v, torch.tensor([[20.0, 5.0]] * 3)], 1)  # (B, 3, 2)
+    path = model.decoder.kinematic_anchor(q, v)                              # (B, 3, T, 2)
+    torch.testing.assert_close(path[:, 0], cv)
+    torch.testing.assert_close(path[:, 1], braking)
+    torch.testing.assert_close(path[:, :, -1], q)
+    first = path[:, :, 0] / 0.1                                             # m/s over 0.1 s
+    torch.testing.assert_close(first, v[:, None].expand_as(first), atol=0.35, rtol=0.05)
 
 
 def test_position_term_is_the_l1_of_the_assigned_modes_positions(tiny_model):

@@ -24,16 +24,21 @@ and, afterwards, the endpoint predicted for that mode by the previous layer. Eac
 3. A feed-forward fusion of the query with the target agent's token (as MTR), post-norm.
 4. **GMM heads** (Eq. 8): ``p = MLP(F_d) ∈ R^K`` and ``T_target ∈ R^{K×T×7}``:
    ``μx, μy, log σx, log σy, ρ, vx, vy`` per step, in the agent's frame. The means are
-   **anchored** on the query position ``q`` (the goal, then the previous endpoint):
+   **anchored**, ``μ_t = a_t + Δμ_t`` with ``Δμ = MLP(F_d)``, so that the head learns a
+   residual of metres, not the 40 m of a long path (see deviations). ``DecoderConfig.anchor``:
 
-   .. math:: \\mu_t = \\tfrac{t}{T}\\, q + \\Delta\\mu_t, \\qquad \\Delta\\mu = \\mathrm{MLP}(F_d)
+   * ``"kinematic"`` (the default): the quadratic path that leaves with the target's current
+     velocity ``v`` and ends at the query position ``q`` (the goal, then the previous
+     endpoint), with ``s = t/T`` and the horizon ``T`` in seconds:
 
-   so that at initialisation each mode runs at constant speed towards its own query position
-   and the head learns a residual of metres, not the 40 m of a long path (see deviations).
-   ``DecoderConfig.anchor = "previous"`` anchors every layer after the first on the previous
-   layer's means instead (detached), :math:`\\mu^j_t = \\mu^{j-1}_t + \\Delta\\mu^j_t`, so that a
-   layer refines the path it was given rather than re-learning its bend around a straight
-   line to its endpoint (``benchmarks/fit_town.py --anchor``).
+     .. math:: a_t = s^2\\, q + T\\, s (1 - s)\\, v
+
+     It is constant velocity where ``q = vT`` and uniform braking to rest where ``q = vT/2``,
+     so every mode starts as the agent moves now and bends towards its own goal;
+   * ``"line"``: ``a_t = s q``, constant speed towards the query position, whatever the
+     agent's speed;
+   * ``"previous"``: every layer after the first is anchored on the previous layer's means
+     (detached), ``μ^j_t = μ^{j-1}_t + Δμ^j_t``, and refines that path.
 
 The query positional embedding is learned: an MLP of the sine encoding of the query position.
 The query position and the path of ``η`` come from the previous layer **detached**: each
@@ -46,8 +51,10 @@ all-agents keys follow MTR; the search sizes are MTR's for the map (256 + 128) a
 LiDAR; the paper gives no numbers. The first layer has no self-attention: its queries'
 content is zero (``F_d^0 = 0``), so Eq. (5) would attend over zero values and add only a
 constant. One width ``C_dec = C`` (MTR: 512). The anchored means (the paper and MTR regress
-``μ`` directly; a direct head did not fit its own training scenes, ``tests/test_overfit.py``)
-and the detached query positions (MTR keeps their gradient) are ours.
+``μ`` directly; a direct head did not fit its own training scenes, ``tests/test_overfit.py``;
+the kinematic anchor beat the line on every type and horizon of the quick protocol,
+``benchmarks/protocol_variant.py``) and the detached query positions (MTR keeps their
+gradient) are ours.
 """
 from __future__ import annotations
 
@@ -64,6 +71,7 @@ from mgtr_ref.model.local_attention import distances, smallest
 from mgtr_ref.model.polyline_encoder import mlp
 from mgtr_ref.model.positional_encoding import sine_encoding
 
+ANCHORS = ("line", "previous", "kinematic")
 GMM_CHANNELS = 7  # μx, μy, log σx, log σy, ρ, vx, vy
 MEAN, LOG_SIGMA, RHO, VELOCITY = slice(0, 2), slice(2, 4), 4, slice(5, 7)  # GMM channels
 
@@ -85,11 +93,12 @@ class DecoderConfig:
     future_steps: int = 80          # T
     num_modes: int = 6              # trajectories kept by NMS (the challenge's 6)
     nms_distance: tuple[float, float, float] = (2.5, 2.5, 2.5)  # m per type veh/ped/cyc (MTR)
-    anchor: str = "line"            # "line": t/T q; "previous": the last layer's means (ours)
+    anchor: str = "kinematic"       # the means' anchor (module docstring; ours): "kinematic",
+    #                                 "line" (t/T q) or "previous" (the last layer's means)
 
     def __post_init__(self) -> None:
-        if self.anchor not in ("line", "previous"):
-            raise ValueError(f"anchor must be 'line' or 'previous', got {self.anchor!r}")
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"anchor must be one of {ANCHORS}, got {self.anchor!r}")
 
 
 @dataclass
@@ -200,6 +209,14 @@ class MGTRDecoder(nn.Module):
             return target_velocity.new_tensor(offset).expand_as(target_velocity)
         return self.search_horizon * target_velocity
 
+    def kinematic_anchor(self, position, velocity) -> torch.Tensor:
+        """(B, K, 2) query positions, (B, 2) current velocity -> (B, K, T, 2): the quadratic
+        path that leaves with the current velocity and ends at the query position."""
+        s = self.anchor_fraction[:, None]                                   # (T, 1)
+        horizon = self.config.future_steps * 0.1                        # s (10 Hz)
+        return (s ** 2 * position[:, :, None]
+                + (horizon * s * (1 - s)) * velocity[:, None, None])
+
     def context_keys(self, enc: EncoderOutput, centres, path) -> torch.Tensor:
         """γ of every query as a (B, K, N) key mask: all agents, and per kind θ ∪ η.
 
@@ -238,9 +255,11 @@ class MGTRDecoder(nn.Module):
             gmm = reg(content).view(*content.shape[:2], cfg.future_steps, GMM_CHANNELS)
             if cfg.anchor == "previous" and out.trajectories:               # refine its path
                 anchor = out.trajectories[-1][..., MEAN].detach()
+            elif cfg.anchor == "kinematic":
+                anchor = self.kinematic_anchor(position, target_velocity)
             else:
                 anchor = self.anchor_fraction[:, None] * position[:, :, None]  # (B, K, T, 2)
-            gmm = torch.cat([gmm[..., MEAN] + anchor, gmm[..., 2:]], -1)     # μ_t = t/T q + Δμ
+            gmm = torch.cat([gmm[..., MEAN] + anchor, gmm[..., 2:]], -1)     # μ_t = a_t + Δμ_t
             out.logits.append(cls(content)[..., 0])
             out.trajectories.append(gmm)
             out.query_positions.append(position)

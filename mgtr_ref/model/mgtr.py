@@ -49,6 +49,12 @@ class TrainConfig:
     seed: int = 0
 
 
+# Fields added to the configs after checkpoints had been written, with the value that gives the
+# behaviour those checkpoints were trained with (their defaults may differ since).
+BEFORE_FIELD = {"inputs": {"lidar_fixed_offset": (30.0, 0.0)}, "decoder": {"anchor": "line"},
+                "loss": {"position_weight": 0.0}}
+
+
 @dataclass(frozen=True)
 class MGTRConfig:
     """Every number of the model and its training, by component."""
@@ -64,12 +70,14 @@ class MGTRConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "MGTRConfig":
-        def build(kind, values):
+        """The config of ``to_dict``; a field a stored dict lacks takes its ``BEFORE_FIELD``
+        value, the behaviour the model was trained with before the field existed."""
+        def build(kind, part):
+            values = {**BEFORE_FIELD.get(part, {}), **d[part]}
             return kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-        return cls(inputs=build(InputConfig, d["inputs"]),
-                   encoder=build(EncoderConfig, d["encoder"]),
-                   decoder=build(DecoderConfig, d["decoder"]), loss=build(LossConfig, d["loss"]),
-                   train=build(TrainConfig, d["train"]))
+        return cls(inputs=build(InputConfig, "inputs"), encoder=build(EncoderConfig, "encoder"),
+                   decoder=build(DecoderConfig, "decoder"), loss=build(LossConfig, "loss"),
+                   train=build(TrainConfig, "train"))
 
 
 def paper() -> MGTRConfig:
@@ -102,14 +110,19 @@ def small() -> MGTRConfig:
 
 
 def tiny() -> MGTRConfig:
+    """Width 32, 2 + 2 layers, 8 goals: the preset of the tests and of fitting a few scenes.
+    It trains full-batch (64 samples a step: every target of the sample town's 16 scenes or of
+    the 3 hand-made ones at once) for 1,000 steps: with batches of 4 for 150 epochs it fitted
+    15 of the town's 35 targets within 1 m at 8 s, full-batch for 1,000 epochs 32
+    (``benchmarks/fit_town.py``)."""
     return MGTRConfig(inputs=input_presets.tiny(), encoder=encoder_presets.tiny(),
                       decoder=DecoderConfig(num_goals=8, num_layers=2, num_heads=4, ffn_dim=64,
                                             dropout=0.0, num_motion_map_tokens=24,
                                             num_trajectory_map_tokens=12,
                                             num_motion_lidar_tokens=12,
                                             num_trajectory_lidar_tokens=6),
-                      train=TrainConfig(batch_size=4, learning_rate=3e-3, epochs=150,
-                                        decay_start_epoch=120, decay_every=10))
+                      train=TrainConfig(batch_size=64, learning_rate=3e-3, epochs=1000,
+                                        decay_start_epoch=800, decay_every=50))
 
 
 PRESETS = {"paper": paper, "laptop": laptop, "small": small, "tiny": tiny}
