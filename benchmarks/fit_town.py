@@ -4,31 +4,39 @@ with the default command's settings, or with some of them changed, and score the
     python benchmarks/fit_town.py [--preset tiny] [--epochs N] [--learning-rate X]
         [--batch-size N] [--aux-weight X] [--velocity-weight X] [--grad-clip X]
         [--assignment nearest_goal|best_mode] [--decay-start N] [--decay-every N]
-        [--anchor line|previous] [--position-weight X] [--seed N] [--out DIR]
+        [--anchor kinematic|line|previous] [--position-weight X] [--seed N] [--out DIR]
 
 Printed: how many targets end within 1 m of their true 8 s position with the best of the 6
 predicted modes, the sorted errors, and per decoder layer (``mgtr_ref.diagnostics``) how far the
 modes moved and how far the learning mode (the nearest goal's) ends from the truth beside its
-bare goal. ``mgtr-ref train --preset tiny`` with its 150 default epochs is the reference.
+bare goal. ``mgtr-ref train --preset tiny`` with its defaults is the reference.
 
-Measured on 2 cores (tiny, seed 0, one run each, about 70 s at 150 epochs): the default fits
-15 of 35; the pedestrians and the cyclist fit (each has an intention goal of its own), the
-vehicles share 8 goals and end where their goal is: the learning mode's residual hardly
-depends on the sample. Auxiliary weight 0.02 or 0, no velocity term, no gradient clipping,
-learning rate 1e-3 or 1e-2, batch 2, an early decay, best-mode assignment, width 64: 15-18
-each. Only training longer helps: 300 epochs fit 18, 600 fit 27.
+Measured on 2 cores (tiny, one run each; ``tests/test_overfit.py`` asserts the first line):
 
-Where the refinement is lost (tiny, seed 0, 150 epochs): the learning mode ends a median 0.93 m
-from the truth after decoder layer 1 and 1.47 m after layer 2, whose means are anchored on the
-straight line to layer 1's endpoint. ``--anchor previous`` (layer 2 refines layer 1's path): 15
-of 35 (layer 1 1.78 m, layer 2 1.70 m); with ``--position-weight 0.5`` as well: 19 (seed 1: 20),
-the learning mode a median 0.44 m (0.15 m) from the truth, but the targets that do not fit
-are vehicles whose learning mode stays 2-13 m off, most with a confident probability; weight 2:
-19. With the means' σ capped at 1 m (log σ ≤ 0, not an option: a probe of the NLL's σ²
-scaling) and ``--anchor previous``: 24 (seed 1: 20). On the quick protocol's map row
-(seeds 0, 1; one run each) ``--anchor previous --position-weight 0.5`` gave average mAP
-0.2529 / 0.2229 against 0.2559 / 0.2351 and minFDE 3.555 / 3.358 m against 3.497 / 3.498 m:
-no clear change, so neither is the default.
+==============================================================  =============  ======
+settings                                                        fit (of 35)    time
+==============================================================  =============  ======
+defaults: kinematic anchor, full batch (64), 1,500 epochs       33 (seed 0)    ~250 s
+  1,000 epochs (halved every 50 from 800)                       32             170 s
+  + position weight 0.5 (batch 35, halved every 67 from 800)    32, 32, 33     155 s
+  learning rate 1e-2                                            28
+line anchor, full batch, 1,000 epochs                           28
+line anchor, full batch, 1,000 epochs, learning rate 1e-2       31
+line anchor, batches of 12, 600 epochs                          23
+line anchor, batches of 4, 150 / 300 / 600 epochs (the old)     15 / 18 / 28   70 s
+==============================================================  =============  ======
+
+Why the old default fitted 15: the vehicles share 8 goals and, with the line anchor (every
+mode at constant speed towards its goal), the 8 vehicles of one goal predicted nearly the same
+path whatever their speed (7.0-8.0 m after 1 s for speeds of 4.8-12.6 m/s). The decoder's
+content did differ between them; a fresh regression head trained alone on that content,
+full-batch, fitted 20-22 in 150 steps and 29-34 in 1,000: the fit needs steps, not capacity.
+A plain MLP on the target's own history fits 6-21 in 150 epochs of batches of 4 (whatever its
+scaling) and cannot fit the 4 targets whose histories are identical to others' (a vehicle
+starting from rest among 5 that stay): those need the context. With batches of 4: auxiliary
+weight 0.02 or 0, no velocity term, no gradient clipping, learning rate 1e-3 or 1e-2, batch 2,
+an early decay, best-mode assignment, width 64, β-NLL (β 0.5, 1): 15-18 each;
+``--anchor previous --position-weight 0.5``: 19 (seed 1: 20).
 """
 from __future__ import annotations
 
@@ -91,7 +99,7 @@ def main() -> None:
     ap.add_argument("--assignment", choices=["nearest_goal", "best_mode"])
     ap.add_argument("--decay-start", type=int)
     ap.add_argument("--decay-every", type=int)
-    ap.add_argument("--anchor", choices=["line", "previous"])
+    ap.add_argument("--anchor", choices=["kinematic", "line", "previous"])
     ap.add_argument("--position-weight", type=float)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--out", type=Path, help="run directory (default: a temporary one)")

@@ -15,7 +15,28 @@ interrupted run resumes.
 
 Printed: minFDE and miss rate per type at 3, 5 and 8 s and their averages over the horizons,
 for the run and for constant velocity on the same scenes, then average mAP. Two of these run
-side by side on 2 cores with ``--threads 1`` (the protocols' setting).
+side by side on 2 cores with ``--threads 1`` (the protocols' setting), about 6 min each for
+``quick``.
+
+Measured (``quick``, baseline row, seed 0, 100 test scenes; minFDE in m at 3 / 5 / 8 s, then
+miss rate):
+
+=====================  ===================  ===================  ===================  ======
+anchor (loss)          vehicle              pedestrian           cyclist              mAP
+=====================  ===================  ===================  ===================  ======
+constant velocity      2.50 6.51 16.11      0.37 0.73 1.41       1.80 4.13 8.59       0.049
+                       .466 .548 .613       .094 .119 .153       .395 .488 .540
+line (the old default) 2.26 4.51 10.06      0.40 0.75 1.37       1.47 3.17 6.28       0.252
+                       .556 .565 .569       .074 .069 .094       .465 .477 .506
+kinematic              2.20 4.22 10.33      0.30 0.59 1.31       1.36 3.20 6.65       0.252
+                       .382 .469 .575       .079 .064 .099       .221 .419 .529
+kinematic, position    2.25 4.41 11.29      0.29 0.58 1.33       1.23 2.73 6.75       0.244
+weight 0.5             .416 .452 .586       .084 .069 .113       .267 .349 .540
+line, position 0.5     2.09 4.28 9.33       0.44 0.79 1.44       1.40 2.93 5.55       0.225
+                       .573 .588 .608       .079 .099 .143       .465 .500 .506
+=====================  ===================  ===================  ===================  ======
+
+One seed each: a first look, not a verdict (``mgtr-ref ablation`` repeats rows over seeds).
 """
 from __future__ import annotations
 

@@ -24,6 +24,9 @@ chapters:
       - file: results/laptop/results
       - file: results/quick/results
       - file: results/laptop-seed0/results
+      - file: results/laptop-baseline-kinematic/README
+        sections:
+          - file: results/laptop-baseline-kinematic/results
       - file: results/lidar-control/README
         sections:
           - file: results/lidar-control/p1/results

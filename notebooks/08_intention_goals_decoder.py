@@ -143,10 +143,14 @@ print(f"map keys per query: at most {int(keys[..., a:a + m].sum(-1).max())}"
 # %% [markdown]
 # ## The heads: anchored means
 # Each layer's regression head predicts, for each query, 80 steps of $(\mu_x, \mu_y, \log
-# \sigma_x, \log\sigma_y, \rho, v_x, v_y)$. The means are a residual on a straight run to the
-# query's position $q$: $\mu_t = \tfrac{t}{T} q + \Delta\mu_t$. A head that had to produce a
-# 40 m path from scratch learned it too slowly (it widened σ instead); anchored, it only
-# learns the bend of the path and the distance to the goal (deviation 38).
+# \sigma_x, \log\sigma_y, \rho, v_x, v_y)$. The means are a residual on an anchor path,
+# $\mu_t = a_t + \Delta\mu_t$: a head that had to produce a 40 m path from scratch learned it
+# too slowly (it widened σ instead). The anchor leaves with the agent's current velocity $v$
+# and ends at the query's position $q$, with $s = t/T$ and $T = 8$ s:
+# $a_t = s^2 q + T s (1 - s)\, v$. Where $q = vT$ it is constant velocity; where $q = vT/2$
+# it is uniform braking to rest. An earlier anchor, the straight run $\tfrac{t}{T} q$ at
+# constant speed whatever the agent's speed, made every vehicle that shares a goal predict
+# nearly the same path and lost to constant velocity at 3 s (deviation 38).
 
 # %%
 source = inspect.getsource(MGTRDecoder.forward)
@@ -167,7 +171,7 @@ data = [HANDMADE]
 cfg = tiny()
 cfg = replace(cfg, decoder=replace(cfg.decoder, num_layers=3))
 with tempfile.TemporaryDirectory() as run:
-    model = train(cfg, data, run, epochs=80, progress=False)
+    model = train(cfg, data, run, epochs=300, progress=False)
 scene = read_all(data)[0]
 batch = collate(scene_samples(scene, cfg.inputs), cfg.inputs)
 model.eval()
@@ -194,8 +198,8 @@ plt.show()
 # %% [markdown]
 # The queries hardly move between layers: in this tiny split the goals are the 12 training
 # endpoints themselves (there are fewer endpoints than $K$ per type, so they are kept as goals),
-# the anchored heads start every mode on a straight run to its goal, and training only learns
-# the residual, here the bend of the left turn. Which mode is right is the classifier's job:
+# the anchored heads start every mode on a path from the agent's current velocity to its goal,
+# and training only learns the residual, here the bend of the left turn. Which mode is right is the classifier's job:
 
 # %% tags=["nbval-ignore-output"]
 from mgtr_ref.model.losses import assign_modes
@@ -211,9 +215,9 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
     print(f"{name:>44}: {k}, p = {float(probs[k]):.2f}, ends {error:5.2f} m from the truth")
 
 # %% [markdown]
-# The mode that learns this future ends on it, within a few decimetres. The classifier is
-# less settled after 80 epochs on 3 scenes: here it ranks another mode first, one that ends
-# metres away, so the regression is learned before the ranking. (When the goals of a tiny
+# The mode that learns this future ends on it, within a few decimetres, and after 300 steps
+# on 3 scenes the classifier ranks it first; with fewer steps it is less settled, and ranks
+# another mode first: the regression is learned before the ranking. (When the goals of a tiny
 # split still held repeated endpoints, three identical queries shared one probability and
 # could not be ranked at all: goals are now distinct, `compute_goals`.) Notebook 9 trains
 # longer and scores the whole fit with the metrics; telling modes apart in *new* scenes
@@ -261,7 +265,8 @@ assert moves["lidar"] < moves["map"]
 # * Keys γ: every agent token, and per kind (map, LiDAR) the tokens near the agent's
 #   motion-aware search centre (θ) and near the query's predicted path (η): a set, with a
 #   budget per kind.
-# * The means are anchored on the query position: a straight run to it plus a learned residual.
+# * The means are anchored: a path that leaves with the agent's velocity and ends at the query
+#   position, plus a learned residual.
 # * `mgtr_ref.diagnostics` says whether a trained model moves its modes and uses each kind of
 #   token.
 #

@@ -155,7 +155,8 @@ print("picked candidates:", picks.tolist())
 
 # %% [markdown]
 # ## A first training run
-# The `tiny` preset (150 epochs) trained on the three included scenes, 12 agents to predict.
+# The `tiny` preset trained full-batch on the three included scenes, 12 agents to predict,
+# for 400 steps here (its default is 1,500: `tests/test_overfit.py` trains those).
 # A falling loss says little on its own (an earlier version of this model cut its loss 200x
 # while 6 of these 12 agents ended 27-34 m from their true endpoint), so we score the fit
 # with the Waymo metrics of notebook 10, on the same 12 agents.
@@ -166,7 +167,7 @@ from mgtr_ref.training import predict_scenarios, read_all, train
 
 data = [HANDMADE]
 with tempfile.TemporaryDirectory() as run:
-    model = train(tiny(), data, run, progress=False)
+    model = train(tiny(), data, run, epochs=400, progress=False)
 losses = [h["loss"] for h in model.history]
 print(f"{len(losses)} epochs; training loss {losses[0]:.0f} -> {losses[-1]:.0f}")
 fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -210,7 +211,7 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # 30 m). The table shows what is fitted least: the rows furthest from zero, and rows whose mAP
 # is below 1, where a mode near the truth exists but is outranked (with a miss, none was
 # near): the ranking is learned after the regression (notebook 8).
-# Which agents and rows are left short after 150 epochs changes with the last digits of the
+# Which agents and rows are left short after 400 steps changes with the last digits of the
 # arithmetic: a kernel that sums in another order trains another fit of the same quality.
 # None of this says anything about new scenes.
 #

@@ -106,10 +106,11 @@ for (part, name), values in rows.items():
 # something that carries over to new roads. Notebook 11 does this on 500 test scenes, with
 # confidence intervals, which a table of a few agents cannot have.
 #
-# **Said plainly.** On the held-out town, the model trained here is *worse* than constant
-# velocity on minADE (1.83 m against 1.38 m), minFDE (3.50 m against 3.25 m) and miss rate
-# (0.36 against 0.32). Only its mAP is higher, and mAP rewards ranked scores, which constant
-# velocity's six copies of one path do not have (notebook 10). Twelve scenes teach the model
+# **Said plainly.** On the held-out town, the model trained here is only a little better than
+# constant velocity on minADE (1.27 m against 1.38 m) and minFDE (2.82 m against 3.25 m), and
+# equal in miss rate (0.317 both); its mAP is much higher, but mAP rewards ranked scores, which
+# constant velocity's six copies of one path do not have (notebook 10). Twelve scenes teach the
+# model
 # to fit its training agents, not to predict new roads. The shipped model beats constant
 # velocity on the held-out town in every column. On the other towns it is also better, except
 # in miss rate (0.267 against 0.232).

@@ -112,17 +112,17 @@ def small() -> MGTRConfig:
 def tiny() -> MGTRConfig:
     """Width 32, 2 + 2 layers, 8 goals: the preset of the tests and of fitting a few scenes.
     It trains full-batch (64 samples a step: every target of the sample town's 16 scenes or of
-    the 3 hand-made ones at once) for 1,000 steps: with batches of 4 for 150 epochs it fitted
-    15 of the town's 35 targets within 1 m at 8 s, full-batch for 1,000 epochs 32
-    (``benchmarks/fit_town.py``)."""
+    the 3 hand-made ones at once) for 1,500 steps: with batches of 4 for 150 epochs it fitted
+    15 of the town's 35 targets within 1 m at 8 s, full-batch for 1,000 epochs 32, for 1,500
+    epochs 33 (``benchmarks/fit_town.py``)."""
     return MGTRConfig(inputs=input_presets.tiny(), encoder=encoder_presets.tiny(),
                       decoder=DecoderConfig(num_goals=8, num_layers=2, num_heads=4, ffn_dim=64,
                                             dropout=0.0, num_motion_map_tokens=24,
                                             num_trajectory_map_tokens=12,
                                             num_motion_lidar_tokens=12,
                                             num_trajectory_lidar_tokens=6),
-                      train=TrainConfig(batch_size=64, learning_rate=3e-3, epochs=1000,
-                                        decay_start_epoch=800, decay_every=50))
+                      train=TrainConfig(batch_size=64, learning_rate=3e-3, epochs=1500,
+                                        decay_start_epoch=1200, decay_every=75))
 
 
 PRESETS = {"paper": paper, "laptop": laptop, "small": small, "tiny": tiny}
