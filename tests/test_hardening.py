@@ -524,9 +524,9 @@ def test_a_nan_loss_names_the_step_and_the_term(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(MGTR, "loss", poisoned)
     assert main(["train", "--preset", "tiny", "--data",
                  "data_samples/handmade_intersection.tfrecord", "--out", str(tmp_path / "r"),
-                 "--epochs", "1"]) == 2
+                 "--epochs", "2"]) == 2                  # tiny: one full batch per epoch
     err = capsys.readouterr().err
-    assert "the training loss is nan at step 2 (epoch 1)" in err and "gmm = nan" in err
+    assert "the training loss is nan at step 2 (epoch 2)" in err and "gmm = nan" in err
 
 
 def test_resume_into_the_wrong_folder_fails_before_any_work(tmp_path, tiny_run, capsys,

@@ -1,5 +1,6 @@
 """The training engine (issue 14): streaming samples, validation with the official metrics,
 checkpoints a run can resume from bit-exactly, and run directories that are never clobbered."""
+from dataclasses import replace
 import json
 from pathlib import Path
 
@@ -10,12 +11,20 @@ import torch
 from mgtr_ref.cli import main
 from mgtr_ref.inputs.sample import scene_samples
 from mgtr_ref.inputs.sample_cache import SampleCache
-from mgtr_ref.model.mgtr import ABLATION_ROWS, ablation, tiny
+from mgtr_ref.model.mgtr import ABLATION_ROWS, ablation
+from mgtr_ref.model.mgtr import tiny as tiny_preset
 from mgtr_ref.training import (SampleDataset, _Run, epoch_batches, load_checkpoint, prepare,
                                read_all, train)
 
 SAMPLES = "data_samples/handmade_intersection.tfrecord"
 TOWN = "data_samples/town/samples.tfrecord-00000-of-00001"
+
+
+def tiny():
+    """The tiny preset in batches of 4 (it trains full-batch): these tests need several steps
+    an epoch."""
+    cfg = tiny_preset()
+    return replace(cfg, train=replace(cfg.train, batch_size=4))
 
 
 def _weights(path):
