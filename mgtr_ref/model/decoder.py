@@ -214,8 +214,8 @@ class MGTRDecoder(nn.Module):
         path that leaves with the current velocity and ends at the query position."""
         s = self.anchor_fraction[:, None]                                   # (T, 1)
         horizon = self.config.future_steps * 0.1                        # s (10 Hz)
-        return (s ** 2 * position[:, :, None]
-                + (horizon * s * (1 - s)) * velocity[:, None, None])
+        return (s ** 2 * position[:, :, None]                               # (B, K, T, 2)
+                + (horizon * s * (1 - s)) * velocity[:, None, None])        # (B, 1, T, 2)
 
     def context_keys(self, enc: EncoderOutput, centres, path) -> torch.Tensor:
         """γ of every query as a (B, K, N) key mask: all agents, and per kind θ ∪ η.
@@ -256,7 +256,7 @@ class MGTRDecoder(nn.Module):
             if cfg.anchor == "previous" and out.trajectories:               # refine its path
                 anchor = out.trajectories[-1][..., MEAN].detach()
             elif cfg.anchor == "kinematic":
-                anchor = self.kinematic_anchor(position, target_velocity)
+                anchor = self.kinematic_anchor(position, target_velocity)    # (B, K, T, 2)
             else:
                 anchor = self.anchor_fraction[:, None] * position[:, :, None]  # (B, K, T, 2)
             gmm = torch.cat([gmm[..., MEAN] + anchor, gmm[..., 2:]], -1)     # μ_t = a_t + Δμ_t

@@ -64,7 +64,6 @@ class LossConfig:
     cls_weight: float = 1.0
     aux_weight: float = 1.0
     position_weight: float = 0.0     # L1 of the mode's positions, σ-free (ours; 0: off)
-    nll_beta: float = 0.0            # β-NLL: each step's NLL times detached (σx σy)^β (ours)
     assignment: str = "nearest_goal"  # or "best_mode"
 
     def __post_init__(self) -> None:
@@ -105,14 +104,6 @@ def assign_modes(rule: str, goals, trajectory, future, mask) -> torch.Tensor:
     return ade.argmin(1)
 
 
-def _beta_weight(params: torch.Tensor, beta: float) -> torch.Tensor | float:
-    """(..., T) the detached β-NLL weight ``(σx σy)^β`` of each step (1 where β = 0)."""
-    if not beta:
-        return 1.0
-    log_s = params[..., LOG_SIGMA].detach().clamp(*LOG_SIGMA_RANGE).sum(-1)
-    return (beta * log_s).exp()
-
-
 def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch.Tensor,
               config: LossConfig) -> dict[str, torch.Tensor]:
     """The weighted total and its parts (module docstring); goals (B, K, 2)."""
@@ -128,8 +119,7 @@ def mgtr_loss(batch: Batch, enc: EncoderOutput, dec: DecoderOutput, goals: torch
         mode = assign_modes(config.assignment, goals, trajectory.detach(), future,
                             mask.bool())                                    # (B,)
         chosen = trajectory[torch.arange(len(mode)), mode]                 # (B, T, 7)
-        gmm = gmm_nll(chosen, future[..., FUTURE_POSITION], mask * _beta_weight(chosen,
-                                                                            config.nll_beta))
+        gmm = gmm_nll(chosen, future[..., FUTURE_POSITION], mask)
         vel = ((chosen[..., VELOCITY] - future[..., FUTURE_VELOCITY]).abs().sum(-1) * mask
                ).sum(-1)
         pos = ((chosen[..., MEAN] - future[..., FUTURE_POSITION]).abs().sum(-1) * mask
