@@ -219,6 +219,35 @@ print(f"within 1 m: {np.mean(np.array(fde) <= 1.0):.0%} of the agents")
 # mode assigned to an example gets a regression loss (hard assignment), the others are
 # shaped only by the weights they share.
 
+# %% [markdown]
+# **Which term drives the training?** `mgtr_ref.diagnostics.loss_shares` weighs each term of
+# the loss above on a batch and gives its share of the sum of their magnitudes (the GMM term
+# is a true negative log-likelihood, so it turns negative once σ shrinks below about
+# 0.4 m). Here on the trained model and its 12 agents, and at its first step (the same
+# weights' initialisation, seeded):
+
+# %% tags=["nbval-ignore-output"]
+from mgtr_ref.diagnostics import loss_shares
+from mgtr_ref.inputs.sample import collate, scene_samples
+from mgtr_ref.model.mgtr import MGTR
+from mgtr_ref.utils import seed_everything
+
+batch = collate([x for s in scenes for x in scene_samples(s, model.config.inputs)],
+                model.config.inputs)
+seed_everything(model.config.train.seed)           # as train() seeds before building it
+fresh = MGTR(model.config, model.decoder.goals)
+for name, shares in (("first step", loss_shares(fresh, batch)),
+                     ("after training", loss_shares(model, batch))):
+    print(f"{name:15}" + "   ".join(f"{term} {v['weighted']:8.1f} ({v['share']:4.0%})"
+                                    for term, v in shares.items()))
+
+# %% [markdown]
+# The auxiliary L1 of the future-state head, in metres and m/s summed over 80 steps and four
+# channels, outweighs the other terms at the first step and still after training, when the
+# target's own terms have been driven down (the GMM term below zero, as σ shrank); MTR's dense
+# future loss is a likelihood of a few units a step instead. The deviations table (row 26)
+# says what changing its weight did.
+
 # %%
 from mgtr_ref.demo import predictions_by_track
 from mgtr_ref.viz import draw_prediction_panels

@@ -78,18 +78,22 @@ print("training fields shared by all rows:", sorted(same) == sorted(asdict(quick
 # ## 2. The protocols and the command
 # A laptop cannot train the paper's model on 20 % of WOMD-LiDAR for 30 epochs, so the
 # protocols train the `small` preset briefly on the simulated sample town, and score each run
-# at its last epoch on test towns that never train (deviation 44):
+# at its last epoch on test towns that never train (deviation 44). After every epoch each run
+# is also scored on validation towns, which neither train nor test: the learning curves, which
+# show whether a row was still learning when the protocol stopped (they choose nothing; the
+# test scores are always the last epoch's):
 
 # %%
 for name, p in PROTOCOLS.items():
-    print(f"{name:<7} train {p.train_scenes:>5} scenes, test {p.test_scenes} scenes, "
-          f"preset {p.preset}, {p.epochs} epochs, seeds {list(p.seeds)}, {p.precision}")
+    print(f"{name:<7} train {p.train_scenes:>5} scenes, validation {p.val_scenes:>3}, "
+          f"test {p.test_scenes} scenes, preset {p.preset}, {p.epochs} epochs, "
+          f"seeds {list(p.seeds)}, {p.precision}")
 
 # %% [markdown]
 # One command runs a protocol: it simulates the scenes (unless `--data` names them), fills one
 # sample cache for all runs, trains every row for every seed in a child process, scores each
 # run and the constant-velocity baseline on the test split, and writes `results.json`,
-# `results.md` and `ablation.png`. It resumes after any stop: finished runs are skipped, an
+# `results.md`, `ablation.png` and `learning_curves.png`. It resumes after any stop: finished runs are skipped, an
 # interrupted one continues from its last checkpoint (bit-exactly, notebook 09's engine).
 #
 # ```bash
@@ -324,8 +328,8 @@ for subset, table in results["subsets"].items():
 #
 # ## 6. The same code path, in seconds
 # The cell below runs the runner itself on the 16 sample-town scenes: two rows, one seed, the
-# `tiny` preset for one epoch, the same scenes as train and test (so it checks the machinery,
-# not generalisation). A second call finds both runs finished and only summarises.
+# `tiny` preset for one epoch, the same scenes as train, validation and test (so it checks the
+# machinery, not generalisation). A second call finds both runs finished and only summarises.
 
 # %%
 import tempfile
@@ -336,10 +340,10 @@ from mgtr_ref.ablation.runner import run_ablation
 work = Path(tempfile.mkdtemp())
 (work / "data").mkdir()
 town = TOWN
-for split in ("train", "test"):
+for split in ("train", "test", "val"):
     (work / "data" / f"{split}.tfrecord-00000-of-00001").write_bytes(town.read_bytes())
 tiny = Protocol("notebook", train_scenes=12, test_scenes=4, epochs=1, seeds=(0,),
-                preset="tiny", bootstrap_draws=50)
+                preset="tiny", bootstrap_draws=50, val_scenes=2)
 said = []
 small = run_ablation(tiny, work / "out", data=work / "data",
                      rows=("baseline", "multi_granular_map"), workers=0, say=said.append,
@@ -349,6 +353,8 @@ print("files:", sorted(p.name for p in (work / "out").iterdir()
                       if not p.name.startswith(".")))          # .lock: one writer at a time
 print("training logs:", sorted(p.name for p in (work / "out" / "logs").iterdir()))
 print("runs:", sorted(p.name for p in (work / "out" / "runs").iterdir()))
+(point,) = small["learning_curves"]["baseline-seed0"]      # one epoch: one point
+print("the baseline's learning curve keeps, per epoch:", sorted(point))
 
 # %%
 said = []

@@ -144,6 +144,7 @@ def _town_data(root: Path) -> Path:
     root.mkdir()
     shutil.copy(TOWN, root / "train.tfrecord-00000-of-00001")
     shutil.copy(TOWN, root / "test.tfrecord-00000-of-00001")
+    shutil.copy(TOWN, root / "val.tfrecord-00000-of-00001")
     return root
 
 
@@ -155,7 +156,7 @@ def ablation_run(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("ablation")
     protocol = Protocol("test", train_scenes=12, test_scenes=3, epochs=1, seeds=(0,),
-                        preset="tiny", bootstrap_draws=20)
+                        preset="tiny", bootstrap_draws=20, val_scenes=2)
     rows = ("baseline", "multi_granular_map")
     data, out = _town_data(tmp / "data"), tmp / "out"
     said = []
@@ -192,6 +193,15 @@ def test_ablation_runs_scores_and_writes_results(ablation_run):
     assert (out / "ablation.png").stat().st_size > 10_000
     assert any("[1/2] baseline, seed 0: training" in line for line in said)
     assert "trained 1 epoch(s)" in (out / "logs" / "baseline-seed0.log").read_text()
+    # Every run was scored on the validation scenes after its epoch: the learning curves.
+    for row in rows:
+        (point,) = on_disk["learning_curves"][f"{row}-seed0"]
+        assert point["epoch"] == 1 and 0 <= point["val_mAP"] <= 1
+        assert point["val_minFDE"] > 0 and point["loss"] == pytest.approx(
+            on_disk["training"][f"{row}-seed0"]["last_loss"])
+    assert "validation: 2 scene(s)" in (out / "logs" / "baseline-seed0.log").read_text()
+    assert "## Learning curves" in (out / "results.md").read_text()
+    assert (out / "learning_curves.png").stat().st_size > 10_000
 
 
 def test_ablation_resumes_without_retraining(ablation_run):
@@ -282,6 +292,12 @@ def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
     assert scored[scored.index("--threads") + 1] == "1"
     assert scored[scored.index("--sample-memory") + 1] == "1536"          # MiB
     assert "--sample-memory" not in one
+    assert "--val" not in one
+    validated = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
+                               tmp_path / "cache", "cpu", 1, "", val_files=[tmp_path / "v"])
+    at = validated.index("--val")
+    assert validated[at + 1: at + 4] == [str(tmp_path / "v"), "--val-scenes",
+                                         str(quick.val_scenes)]
 
 
 def test_ablation_refuses_data_without_splits(tmp_path):
@@ -306,6 +322,39 @@ def test_a_folder_of_an_earlier_runner_is_not_mixed_with_new_runs(tmp_path):
     with pytest.raises(ValueError, match="earlier version of the runner, which did not fix "
                                          "threads"):
         check_protocol(tmp_path, quick)
+
+
+def test_a_folder_made_before_validation_resumes_without_it(tmp_path):
+    """A protocol.json written before protocols had validation scenes holds runs made without
+    any: it matches a protocol with none, and is refused for one with validation."""
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.ablation.runner import check_protocol
+
+    laptop = PROTOCOLS["laptop"]
+    old = {k: v for k, v in laptop.fixed().items() if k != "val_scenes"}
+    (tmp_path / "protocol.json").write_text(json.dumps(old))
+    check_protocol(tmp_path, replace(laptop, val_scenes=0))
+    with pytest.raises(ValueError, match="val_scenes = 0, not 100"):
+        check_protocol(tmp_path, laptop)
+
+
+def test_plateau_flags_a_run_whose_last_epoch_brought_much_of_its_gain():
+    from mgtr_ref.ablation.curves import curves_markdown, plateau
+
+    def curve(maps):
+        return [{"epoch": e, "loss": 10.0 - e, "val_mAP": m} for e, m in enumerate(maps, 1)]
+
+    rising, flat = plateau(curve([0.10, 0.20, 0.25])), plateau(curve([0.10, 0.20, 0.21]))
+    assert rising["share"] == pytest.approx(1 / 3) and rising["still_learning"]
+    assert flat["share"] == pytest.approx(1 / 11) and not flat["still_learning"]
+    assert plateau(curve([0.1])) is None and plateau([{"epoch": 1, "loss": 3.0}]) is None
+    assert not plateau(curve([0.10, 0.20]))["still_learning"]       # 2 epochs: no flag
+    assert plateau(curve([0.2, 0.1, 0.15]))["share"] is None         # no gain to share
+    lines = "\n".join(curves_markdown({"baseline-seed3": curve([0.10, 0.20, 0.25])},
+                                       {"baseline": "Baseline"}))
+    assert "| Baseline, seed 3 | 9.0 → 7.0 | 0.100 0.200 0.250 | 33% *still learning* |" \
+        in lines
+    assert curves_markdown({"baseline-seed0": [{"epoch": 1, "loss": 3.0}]}, {}) == []
 
 
 def test_after_a_failed_training_no_new_one_starts_and_the_running_ones_finish(tmp_path):

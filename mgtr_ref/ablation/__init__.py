@@ -7,7 +7,8 @@
 trains and scores every row for every seed (and the constant-velocity baseline), resuming
 where it stopped; ``results`` pools them into means over seeds, paired differences with
 bootstrap intervals, and the two subsets of ``subsets`` where LiDAR should matter;
-``report`` writes ``results.md`` and ``ablation.png``; ``cli`` registers the command.
+``curves`` keeps each run's learning curve on validation towns; ``report`` writes ``results.md``
+and ``ablation.png``; ``cli`` registers the command.
 Taught in notebook 11 (``notebooks/11_ablation.ipynb``).
 """
 from mgtr_ref.ablation.protocol import PAPER_TABLE_III, PROTOCOLS, ROW_TITLES, Protocol

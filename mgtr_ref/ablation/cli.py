@@ -3,7 +3,7 @@
     mgtr-ref ablation [run] --protocol quick|laptop --out DIR [--data DIR] [--seeds 0 1 2]
                       [--rows ROW ...] [--parallel auto|N] [--device cuda] [--nproc N]
                       [--workers N]
-                      [--epochs N] [--train-scenes N] [--test-scenes N]
+                      [--epochs N] [--train-scenes N] [--test-scenes N] [--val-scenes N]
     mgtr-ref ablation report --from DIR        restate DIR's summary from its results.json
     mgtr-ref ablation plan --from DIR --effect 0.005 [--metric mAP/average] [--subset NAME]
                       [--power 0.8] [--scenes 500 1000 2000 5000]
@@ -11,8 +11,8 @@
 Without ``--data`` the protocol's scenes are simulated into ``DIR/data``. Run it again after a
 stop: finished runs are skipped and an interrupted one resumes. ``--parallel`` trains that many
 runs side by side (default ``auto``: one per core on the CPU; a run's results do not depend on
-it). ``--epochs``,
-``--train-scenes`` and ``--test-scenes`` change the protocol (its name gains ``+custom``).
+it). ``--epochs``, ``--train-scenes``, ``--test-scenes`` and ``--val-scenes`` (0: no learning
+curves) change the protocol (its name gains ``+custom``).
 ``report`` recomputes the seed-level inference of a results folder without its runs
 (``mgtr_ref.ablation.stored``); ``plan`` prints the seeds and test scenes a step of
 ``--effect`` needs and the hours they take (``mgtr_ref.ablation.plan``).
@@ -38,7 +38,7 @@ def _ablation(args) -> None:
     check_device(args.device)
     protocol = PROTOCOLS[args.protocol].with_overrides(
         seeds=args.seeds, epochs=args.epochs, train_scenes=args.train_scenes,
-        test_scenes=args.test_scenes)
+        test_scenes=args.test_scenes, val_scenes=args.val_scenes)
     results = run_ablation(protocol, args.out, data=args.data,
                            rows=tuple(args.rows or ABLATION_ROWS), device=args.device,
                            nproc=args.nproc, workers=args.workers, parallel=args.parallel,
@@ -131,4 +131,7 @@ def add_command(sub) -> None:
     p.add_argument("--epochs", type=positive_int, help="override the protocol's epochs")
     p.add_argument("--train-scenes", type=positive_int, help="override its training scenes")
     p.add_argument("--test-scenes", type=positive_int, help="override its test scenes")
+    p.add_argument("--val-scenes", type=nonnegative_int,
+                   help="override its validation scenes, scored after every epoch for the "
+                        "learning curves (0: none)")
     p.set_defaults(run=_ablation)

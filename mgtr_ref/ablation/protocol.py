@@ -2,12 +2,12 @@
 
 A protocol fixes everything an ablation number depends on except the row and the seed:
 
-==========  =====  ======  =====  ======  =====  =========================================
-protocol    train  test    model  epochs  seeds  for
-==========  =====  ======  =====  ======  =====  =========================================
-``quick``   400    100     small  8       0      a class or a first look (~20 min, 2 cores)
-``laptop``  1,200  500     small  6       0 1 2  the committed results (~2 h, 2 cores)
-==========  =====  ======  =====  ======  =====  =========================================
+==========  =====  ===  ======  =====  ======  =====  ======================================
+protocol    train  val  test    model  epochs  seeds  for
+==========  =====  ===  ======  =====  ======  =====  ======================================
+``quick``   400    50   100     small  8       0      a class or a first look (~20 min, 2 cores)
+``laptop``  1,200  100  500     small  6       0 1 2  the committed results (~2 h, 2 cores)
+==========  =====  ===  ======  =====  ======  =====  ======================================
 
 The times are for the runner's default, runs side by side (``mgtr_ref.ablation.runner``),
 simulation and preprocessing included: ``quick`` from its measured epochs (49 s each, two runs
@@ -16,9 +16,13 @@ run after the other with the earlier runner.
 
 Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scenes`` of the
 ``train`` split and the first ``test_scenes`` of the ``test`` split, whose towns never train
-(seed ``data_seed``). The model is ``PRESETS[preset]`` with its epochs replaced, the Table III row
-applied (``mgtr_ref.model.mgtr.ablation``) and the seed set (which draws the weights, the
-dropout and the batch order; the data stay the same). Every run is scored on the test split
+(seed ``data_seed``). The first ``val_scenes`` of the ``val`` split, towns that neither train
+nor test, score every run after every epoch (``train --val``): the learning curves of
+``mgtr_ref.ablation.curves``, which show whether a row trained to a plateau. They choose
+nothing: the test scores are the last epoch's, never the best validation epoch's. The model
+is ``PRESETS[preset]`` with its epochs replaced, the Table III row applied
+(``mgtr_ref.model.mgtr.ablation``) and the seed set (which draws the weights, the dropout and
+the batch order; the data stay the same). Every run is scored on the test split
 with the official metrics at its last epoch; there is no model selection on the test split.
 
 Every run has ``threads`` torch threads (1), whatever machine or schedule runs it: CPU kernels
@@ -71,6 +75,7 @@ class Protocol:
     data_seed: int = 0
     bootstrap_draws: int = 1000
     threads: int = 1            # torch threads of every run (see below): results depend on it
+    val_scenes: int = 0         # validation scenes scored after every epoch (0: none)
 
     def config(self, row: str, seed: int) -> MGTRConfig:
         """The model and training config of one run."""
@@ -97,9 +102,15 @@ class Protocol:
 
 
 PROTOCOLS = {
-    "quick": Protocol("quick", train_scenes=400, test_scenes=100, epochs=8, seeds=(0,)),
+    "quick": Protocol("quick", train_scenes=400, test_scenes=100, epochs=8, seeds=(0,),
+                      val_scenes=50),
     "laptop": Protocol("laptop", train_scenes=1200, test_scenes=500, epochs=6,
-                       seeds=(0, 1, 2)),
+                       seeds=(0, 1, 2), val_scenes=100),
 }
 
-__all__ = ["ABLATION_ROWS", "PAPER_TABLE_III", "PROTOCOLS", "Protocol", "ROW_TITLES"]
+# Fields added to Protocol after folders of runs were written, with the value those runs had:
+# a protocol.json without the field was made with it (``mgtr_ref.ablation.runner``).
+BEFORE_FIELD = {"val_scenes": 0}
+
+__all__ = ["ABLATION_ROWS", "BEFORE_FIELD", "PAPER_TABLE_III", "PROTOCOLS", "Protocol",
+           "ROW_TITLES"]

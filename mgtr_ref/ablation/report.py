@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mgtr_ref.ablation.curves import curves_markdown
 from mgtr_ref.ablation.steps import FAMILY, HIGHER_IS_BETTER, primary
 from mgtr_ref.utils import save_figure
 
@@ -168,7 +169,9 @@ def results_markdown(results: dict) -> str:
               if "step_minutes" in meta else
               f"- wall time of all steps (summed over sessions): {meta['wall_minutes']} min"),
              f"- data: the first {p['train_scenes']} train and {p['test_scenes']} test scenes of "
-             f"the sample town (data seed {p['data_seed']}); model preset `{p['preset']}`, "
+             f"the sample town"
+             + (f", {p['val_scenes']} validation scenes" if p.get("val_scenes") else "")
+             + f" (data seed {p['data_seed']}); model preset `{p['preset']}`, "
              f"{p['epochs']} epoch(s), seeds {p['seeds']}",
              f"- scored: {results['scenes']} test scenes, {results['agents']} agents, official "
              f"metrics at the last epoch; {p['bootstrap_draws']} bootstrap draws",
@@ -185,6 +188,7 @@ def results_markdown(results: dict) -> str:
         if sub["agents"]:
             _row_tables(sub, titles, rows, lines)
             _differences(sub, titles, rows, lines)
+    lines += curves_markdown(results.get("learning_curves", {}), titles)
     lines += ["", "## The paper's Table III (WOMD-LiDAR val, one run per row)", "",
               "| | " + " | ".join(c.title() for c in TYPE_COLUMNS) + " |",
               "|---" * (len(TYPE_COLUMNS) + 1) + "|"]

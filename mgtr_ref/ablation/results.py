@@ -1,6 +1,6 @@
 """Table III from the scored runs: means over seeds, each step's paired differences with
-seed-level inference, the LiDAR subsets, and the committed ``results.json``, ``results.md``,
-``ablation.png``.
+seed-level inference, the LiDAR subsets, the learning curves (``mgtr_ref.ablation.curves``),
+and the committed ``results.json``, ``results.md``, ``ablation.png``, ``learning_curves.png``.
 
 For every row and metric (mAP, soft mAP, minADE, minFDE, miss rate; averaged over the nine
 type x horizon values and per type, as the paper lays them out) the mean and the standard
@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtr_ref.ablation.curves import learning_curve, plot_learning_curves
 from mgtr_ref.ablation.failed_runs import RULE, failed_runs, kept_seeds, training_summary
 from mgtr_ref.ablation.protocol import PAPER_TABLE_III, ROW_TITLES, Protocol
 from mgtr_ref.ablation.records import (elapsed_seconds, first_scenarios, git_commit,
@@ -144,6 +145,8 @@ def summarise(out: Path, protocol: Protocol, rows, scenarios, say=print) -> dict
                                   "failed": [{"row": r, "seed": s, "why": why}
                                              for (r, s), why in sorted(failed.items())]},
               "training": {f"{r}-seed{s}": v for (r, s), v in training.items()},
+              "learning_curves": {f"{r}-seed{s}": learning_curve(out / "runs" / f"{r}-seed{s}")
+                                  for r in rows for s in seeds},
               **_table(_evaluate(runs, scenarios), list(rows), seeds, draws, failed)}
     tracks = [subset_tracks(s) for s in scenarios]
     result["subsets"] = {}
@@ -193,7 +196,8 @@ def _clean(value):
 
 def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=None,
                   say=print, command: str | None = None) -> dict:
-    """Summarise and write ``results.json``, ``results.md`` and ``ablation.png`` in ``out``."""
+    """Summarise and write ``results.json``, ``results.md``, ``ablation.png`` and
+    ``learning_curves.png`` (``write_summary_files``) in ``out``."""
 
     if scenarios is None:
         scenarios = first_scenarios(test_files, protocol.test_scenes)
@@ -215,9 +219,9 @@ def write_results(out: Path, protocol: Protocol, rows, test_files, scenarios=Non
 
 
 def write_summary_files(out: Path, results: dict) -> dict:
-    """``results.json``, ``results.md`` and ``ablation.png`` of ``results`` in ``out``, each
-    written atomically (the picture to a temporary name first); returns the strict-JSON
-    results."""
+    """``results.json``, ``results.md``, ``ablation.png`` and, where the runs were validated,
+    ``learning_curves.png`` of ``results`` in ``out``, each written atomically (the pictures to
+    a temporary name first); returns the strict-JSON results."""
     from mgtr_ref.ablation.report import plot_results, results_markdown
     from mgtr_ref.utils import atomic_file
 
@@ -226,9 +230,13 @@ def write_summary_files(out: Path, results: dict) -> dict:
     markdown = results_markdown(results)
     picture = out / ".ablation.part.png"
     plot_results(results, picture)
+    curves = plot_learning_curves(results.get("learning_curves", {}), results["titles"],
+                                  out / ".learning_curves.part.png")
     with atomic_file(out / "results.json") as fh:
         fh.write(text.encode())
     with atomic_file(out / "results.md") as fh:
         fh.write(markdown.encode())
     os.replace(picture, out / "ablation.png")
+    if curves is not None:
+        os.replace(curves, out / "learning_curves.png")
     return results

@@ -11,7 +11,8 @@ The output folder holds::
     OUT/runs/constant_velocity/  the baseline's test_predictions.npz and test_metrics.json
     OUT/logs/<row>-seed<S>.log   each training's output (runs side by side, or progress=False)
     OUT/timings.jsonl            wall time of every step, over all sessions
-    OUT/results.json, results.md, ablation.png      (``mgtr_ref.ablation.results``)
+    OUT/results.json, results.md, ablation.png, learning_curves.png
+                                 (``mgtr_ref.ablation.results``)
 
 Each step is skipped when its output is there, so the command resumes after any stop: a run
 with a finished ``last.pt`` is not trained again, an unfinished one continues from it
@@ -42,13 +43,13 @@ import sys
 import time
 from pathlib import Path
 
-from mgtr_ref.ablation.protocol import ABLATION_ROWS, Protocol
+from mgtr_ref.ablation.protocol import ABLATION_ROWS, BEFORE_FIELD, Protocol
 from mgtr_ref.ablation.records import first_scenarios, record_timing, run_name
 from mgtr_ref.io.atomic import locked_folder
 from mgtr_ref.utils import atomic_file
 
 BASELINE = "constant_velocity"
-SPLITS = ("train", "test")
+SPLITS = ("train", "test", "val")
 CHECKPOINT_EVERY = 100   # steps: a stopped run loses at most this many (~40 s of `small`)
 
 
@@ -66,7 +67,7 @@ def check_protocol(out: Path, protocol: Protocol) -> None:
     """Record the protocol in ``out``, or refuse one that differs from the recorded one."""
     path = out / "protocol.json"
     if path.exists():
-        recorded = json.loads(path.read_text())
+        recorded = {**BEFORE_FIELD, **json.loads(path.read_text())}
         wanted = json.loads(json.dumps(protocol.fixed()))
         changed = sorted(k for k in set(recorded) | set(wanted)
                          if recorded.get(k) != wanted.get(k))
@@ -91,6 +92,14 @@ def split_files(data: Path, split: str) -> list[Path]:
                   if not p.name.startswith(".") and not p.name.endswith(".part"))
 
 
+def _splits(protocol: Protocol) -> dict[str, int]:
+    """The splits a protocol reads and how many scenes of each (no ``val`` without
+    validation scenes)."""
+    scenes = {"train": protocol.train_scenes, "test": protocol.test_scenes,
+              "val": protocol.val_scenes}
+    return {split: scenes[split] for split in SPLITS if scenes[split]}
+
+
 def ensure_data(protocol: Protocol, data: Path | None, out: Path, workers: int,
                 say=print) -> Path:
     """The folder with the protocol's splits: ``data`` as given (it must hold them), or
@@ -98,13 +107,13 @@ def ensure_data(protocol: Protocol, data: Path | None, out: Path, workers: int,
     from mgtr_ref.town.simulate import simulate
 
     if data is not None:
-        for split in SPLITS:
+        for split in _splits(protocol):
             if not split_files(data, split):
                 raise ValueError(f"--data {data}: no {split}.tfrecord-* shards (make them "
                                  f"with: mgtr-ref simulate --preset laptop --out {data})")
         return data
     data = out / "data"
-    for split, scenes in (("train", protocol.train_scenes), ("test", protocol.test_scenes)):
+    for split, scenes in _splits(protocol).items():
         manifest = data / f"manifest_{split}.json"
         if manifest.exists():
             made = json.loads(manifest.read_text())
@@ -117,7 +126,7 @@ def ensure_data(protocol: Protocol, data: Path | None, out: Path, workers: int,
     return data
 
 
-def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, workers: int,
+def _preprocess(protocol: Protocol, rows, data: Path, cache: Path, workers: int,
                 out: Path, say, progress: bool = True) -> None:
     """Fill the cache for every row's inputs (rows that share inputs share entries), in
     ``workers`` processes, before any training: one pass over each split fills every row's
@@ -128,8 +137,8 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
     inputs = list(dict.fromkeys(protocol.config(row, protocol.seeds[0]).inputs for row in rows))
     first, *others = (SampleCache(cache, i) for i in inputs)
     tic = time.perf_counter()
-    for files, limit, split in ((train_files, protocol.train_scenes, "train"),
-                                (test_files, protocol.test_scenes, "test")):
+    for split, limit in _splits(protocol).items():
+        files = split_files(data, split)
         entries, _, _ = prepare(files, first, progress=progress, also=others,
                                 desc=f"{len(inputs)} row input(s) {split}", limit=limit,
                                 workers=workers)
@@ -144,8 +153,8 @@ def _preprocess(protocol: Protocol, rows, train_files, test_files, cache: Path, 
 
 def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir: Path,
                    cache: Path, device: str, nproc: int, mode: str, test_files=(),
-                   threads: int | None = None, sample_memory: int | None = None
-                   ) -> list[str]:
+                   threads: int | None = None, sample_memory: int | None = None,
+                   val_files=()) -> list[str]:
     head = ([sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={nproc}",
              "-m", "mgtr_ref.cli"] if nproc > 1 else [sys.executable, "-m", "mgtr_ref.cli"])
     command = [*head, "train", "--preset", protocol.preset, "--ablation", row,
@@ -155,6 +164,8 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
                "--checkpoint-every", str(CHECKPOINT_EVERY), "--data", *map(str, train_files)]
     if test_files:
         command += ["--test", *map(str, test_files), "--test-scenes", str(protocol.test_scenes)]
+    if val_files:
+        command += ["--val", *map(str, val_files), "--val-scenes", str(protocol.val_scenes)]
     if threads:
         command += ["--threads", str(threads)]
     if sample_memory is not None:                   # bytes -> the flag's MiB
@@ -300,12 +311,14 @@ def _epochs_done(run_dir: Path) -> int:
     return 0
 
 
-def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cache: Path,
+def _train_all(protocol: Protocol, rows, out: Path, data: Path, cache: Path,
                device: str, nproc: int, parallel, say, progress: bool) -> None:
     """Train (and score) every run of the protocol not yet finished, ``parallel`` at once."""
     from mgtr_ref.runtime import available_cores
     from mgtr_ref.training.data import sample_memory
 
+    train_files, test_files = split_files(data, "train"), split_files(data, "test")
+    val_files = split_files(data, "val") if protocol.val_scenes else []
     runs = [(row, seed) for seed in protocol.seeds for row in rows]
     todo = []
     for n, (row, seed) in enumerate(runs, 1):
@@ -339,7 +352,7 @@ def _train_all(protocol: Protocol, rows, out: Path, train_files, test_files, cac
             trainings.start(run_name(row, seed), _train_command(
                 protocol, row, seed, train_files, run_dir, cache, device, nproc,
                 "resume" if mode == "resume" else "", test_files, threads,
-                sample_memory(slots * nproc)))
+                sample_memory(slots * nproc), val_files))
         trainings.finish()
     except BaseException:
         trainings.stop()
@@ -377,12 +390,10 @@ def _run_ablation(protocol, out: Path, data, rows, device, nproc, workers, say, 
     try:
         data = ensure_data(protocol, Path(data) if data is not None else None, out, workers,
                            say)
-        train_files, test_files = split_files(data, "train"), split_files(data, "test")
+        test_files = split_files(data, "test")
         cache = out / "cache"
-        _preprocess(protocol, rows, train_files, test_files, cache, workers, out, say,
-                    progress)
-        _train_all(protocol, rows, out, train_files, test_files, cache, device, nproc,
-                   parallel, say, progress)
+        _preprocess(protocol, rows, data, cache, workers, out, say, progress)
+        _train_all(protocol, rows, out, data, cache, device, nproc, parallel, say, progress)
         scenarios = _score_left(protocol, rows, out, test_files, cache, workers, device, say)
         baseline_dir = out / "runs" / BASELINE
         if not _scored(baseline_dir):

@@ -9,8 +9,9 @@ seed-level inference kept only each step's per-seed differences, each seed's sce
 interval and the interval of the mean: the parts are then recovered from those intervals
 (``inference.parts_from_intervals``, a normal approximation of the percentile intervals) and the
 file says so. Such a file has no training summaries either, so the failed-run rule cannot be
-applied to it; that is said too. ``results.json``, ``results.md`` and ``ablation.png`` are
-rewritten in place, each atomically.
+applied to it; that is said too. ``results.json``, ``results.md`` and ``ablation.png`` (and
+``learning_curves.png`` where the file keeps validated curves) are rewritten in place, each
+atomically.
 
 Deviations from the paper: none (reporting).
 """
