@@ -65,6 +65,8 @@ def _schedule(name: str, tree: Path, data: Path, out: Path, args) -> float:
                    str(folder), "--rows", *args.rows, "--seeds", *map(str, args.seeds)]
         if args.epochs:
             command += ["--epochs", str(args.epochs)]
+        if "--val-scenes" in (tree / "mgtr_ref" / "ablation" / "cli.py").read_text():
+            command += ["--val-scenes", "0"]         # as the runners before learning curves
         if name != "baseline":
             command += ["--parallel", "1" if name == "serial" else "auto"]
         seconds = _cli(tree, *command, log=log)

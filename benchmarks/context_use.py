@@ -18,11 +18,20 @@ town). Printed, over every target of the first ``--scenes`` scenes:
 * the weighted loss terms and their shares;
 * minFDE, miss rate and mAP (official metrics) with nothing and with each kind removed.
 
-On the shipped model (``pretrained``, the quick protocol's full row) and the 16 sample-town
-scenes: removing the LiDAR moves the endpoints by 4 cm (probabilities by 0.05), removing the
-map by 0.19 m (0.20), the other agents by 4 cm; the three layers move their modes 0.27, 0.25
-and 0.43 m, and the learning mode ends 3.13 m from the truth where its bare goal is 2.37 m from
-it; the auxiliary loss is 77 % of the total.
+On the shipped model (``pretrained``: the ``laptop`` protocol's full row, seed 0, kinematic
+anchor) and the 16 sample-town scenes: removing the LiDAR moves the endpoints by 8 cm
+(probabilities by 0.12 total variation; pedestrians' 6 cm and 0.26), removing the map by
+0.28 m (0.37), the other agents by 2 cm (0.04); the three layers move their modes 0.30, 0.72
+and 0.36 m, and the learning mode ends 3.73, 4.08 and 4.50 m from the truth where its bare goal
+is 3.89 m from it; the auxiliary loss is 77 % of the total. The quick protocol's full row with
+the line anchor, shipped before: LiDAR 4 cm (0.05), map 0.19 m (0.20), learning mode 3.13 m
+against its goal's 2.37 m.
+
+The ``laptop`` protocol's ``+ multi-granular LiDAR`` row (seed 0) on its 500 test scenes
+(2,419 targets; ``--data`` the test shards, ``--scenes 500``): without the LiDAR the endpoints
+move 8.6 cm (TV 0.125; pedestrians 5.5 cm and 0.196, ``pedestrian_unmapped`` 5.4 cm and
+0.203), and pedestrian minFDE rises from 0.693 to 0.753 m, their miss rate from 0.083 to
+0.098, average mAP falls from 0.243 to 0.236 (without the map: minFDE 3.025 to 3.342 m).
 """
 from __future__ import annotations
 

@@ -27,6 +27,9 @@ chapters:
       - file: results/laptop-baseline-kinematic/README
         sections:
           - file: results/laptop-baseline-kinematic/results
+      - file: results/laptop-kinematic-seed0/README
+        sections:
+          - file: results/laptop-kinematic-seed0/results
       - file: results/lidar-control/README
         sections:
           - file: results/lidar-control/p1/results

@@ -203,12 +203,15 @@ for name, guess in (("MGTR (shipped)", predictions),
                                       for m in ("minADE", "minFDE", "MissRate", "mAP")))
 
 # %% [markdown]
-# On this one scene the shipped model has a *worse* minADE than constant velocity (2.72 m
-# against 2.35 m), the same minFDE, and a lower miss rate and a far higher mAP. Part of that
-# mAP is only ranked scores: constant velocity's six modes are one path with equal scores.
-# The model is small and briefly trained, and it uses little of its context: removing its
-# LiDAR moves its endpoints by centimetres (`benchmarks/context_use.py`). Notebook 9b compares
-# the two on held-out towns, and notebook 11 on 500 test scenes.
+# On this one scene the shipped model has a *worse* minADE than constant velocity (2.77 m
+# against 2.35 m), about the same minFDE (7.85 against 7.95 m), the same miss rate and a far
+# higher mAP. Part of that mAP is only ranked scores: constant velocity's six modes are one
+# path with equal scores. One scene decides nothing: on 500 test scenes of other towns the
+# shipped model beats constant velocity on minFDE and miss rate for every type at 3, 5 and
+# 8 s (its provenance, `provenance("pretrained")`, keeps the figures; notebook 9b compares the
+# two on held-out towns, notebook 11 on the protocols' test scenes). It is small and briefly
+# trained, and it reads little of its context: removing its LiDAR moves its endpoints by
+# about 8 cm (`benchmarks/context_use.py`).
 
 # %% [markdown]
 # ## `MGTR.forward`, line by line

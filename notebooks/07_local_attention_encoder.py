@@ -196,10 +196,11 @@ for n in (1000, 2000):
 # ## Attention weights
 # The weights of the target agent over its neighbours, in the first and in the last layer of
 # the trained encoder (mean over the heads), each neighbour drawn as its kind. An untrained
-# layer spreads them almost evenly (about $1/k$ each). In the trained one the first layer is
-# still close to even (its tokens only know themselves); by the last layer, once every token
-# carries what its own neighbours told it, the target gives a few map tokens ahead of it
-# several times the even share.
+# layer spreads them almost evenly (about $1/k$ each). In the trained one the target's first
+# layer gives the largest weight to its own token (about three times the even share: the
+# tokens only know themselves yet); by the last layer, once every token carries what its own
+# neighbours told it, its weight has moved to the map and LiDAR tokens ahead of it (the largest
+# about twice the even share), and little is left on itself.
 
 # %%
 with torch.no_grad():

@@ -228,7 +228,8 @@ for name, k in (("mode trained on this future (nearest goal)", assigned),
 # modes from the position it started from, how far the mode that learns a sample's future
 # (nearest goal) ends from the truth beside its bare goal, and how far the predictions move
 # when a kind of token is removed (every agent but the target, the map, the LiDAR). Here: the
-# shipped model (the quick Table III protocol's full row) on the 16 sample-town scenes.
+# shipped model (the laptop Table III protocol's full row, seed 0) on the 16 sample-town
+# scenes.
 
 # %%
 from mgtr_ref.diagnostics import layer_refinement, prediction_change
@@ -251,10 +252,11 @@ for kind in ("agents", "map", "lidar"):
 assert moves["lidar"] < moves["map"]
 
 # %% [markdown]
-# The decoder moves its modes a few decimetres, and the mode that learns a future ends further
-# from it than its bare goal: this model mostly *scores* near-fixed anchors instead of refining
-# them. Removing every LiDAR token moves its endpoints by centimetres, the map by a little
-# more. A Table III step can only show that a component helps if the model uses what the
+# The decoder moves its modes a few decimetres. The first layer brings the mode that learns a
+# future a little nearer the truth than its bare goal; the next two take it further away:
+# this model mostly *scores* near-fixed anchors instead of refining them. Removing every
+# LiDAR token moves its endpoints by centimetres but changes its mode probabilities clearly;
+# removing the map moves both several times more. A Table III step can only show that a component helps if the model uses what the
 # component gives, so these numbers come before any ablation. `benchmarks/context_use.py`
 # prints them for any run, by type, on the LiDAR subsets and with the official metrics.
 #

@@ -100,9 +100,9 @@ for (part, name), values in rows.items():
 # **What to read in the table.** The model trained here is scored twice: on its 24 training
 # agents its errors and miss rate are lower and its mAP higher than on the 11 held-out agents,
 # and the gap between those two rows is what 12 scenes cannot teach (with this few agents, one
-# agent more or less moves every number here). The shipped model was trained on 400 scenes of
-# other towns (the quick protocol of notebook 11), so *both* parts are new to it: its rows are
-# a fair comparison with constant velocity, and where it beats it there, it has learned
+# agent more or less moves every number here). The shipped model was trained on 1,200 scenes
+# of other towns (the laptop protocol of notebook 11), so *both* parts are new to it: its rows
+# are a fair comparison with constant velocity, and where it beats it there, it has learned
 # something that carries over to new roads. Notebook 11 does this on 500 test scenes, with
 # confidence intervals, which a table of a few agents cannot have.
 #
@@ -112,8 +112,8 @@ for (part, name), values in rows.items():
 # constant velocity's six copies of one path do not have (notebook 10). Twelve scenes teach the
 # model
 # to fit its training agents, not to predict new roads. The shipped model beats constant
-# velocity on the held-out town in every column. On the other towns it is also better, except
-# in miss rate (0.267 against 0.232).
+# velocity on both parts in every column (held-out town: minFDE 2.10 m against 3.25 m, miss
+# rate 0.299 against 0.317; the other towns: 2.81 m against 3.88 m, 0.176 against 0.232).
 #
 # ## Summary
 # * Score a model on scenes it was not trained on; split by town (or by drive), so that no road

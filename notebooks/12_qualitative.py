@@ -20,9 +20,9 @@
 # map alone, predicts the pedestrian onto the road and the vehicle through the cones; MGTR,
 # with multi-granular LiDAR tokens, does not. Here the same comparison is made on the sample
 # town with the two models we ship: the Table III **baseline** (coarse map only, no LiDAR,
-# MTR's fixed-offset search) and the **full** model, both trained by the `quick` protocol on
-# the same 400 scenes (notebook 11). The 16 sample-town scenes come from towns neither model
-# has seen.
+# MTR's fixed-offset search) and the **full** model, both trained by the `laptop` protocol
+# on the same 1,200 scenes with the same seed (notebook 11). The 16 sample-town scenes come
+# from towns neither model has seen.
 #
 # **What you will see.** The two models and where they come from (Sec. 1), how the cases are
 # found without looking at any model (Sec. 2), the two cases drawn side by side over the LiDAR
@@ -147,8 +147,10 @@ plt.show()
 # %% [markdown]
 # Read the errors in the titles before the pictures: on the sample town's cases the two models
 # differ by far less than in the paper's hand-picked figure. Both keep the pedestrian on its
-# path; at the construction zone both spread their modes over the lanes, the full model's
-# best one a little closer. The LiDAR does not turn a wrong prediction into a right one here.
+# path (0.6 m each). At the construction zone neither model has a mode near the vehicle's true
+# 8 s position (15.5 m and 13.9 m off): the full model's best is a little closer, and it moves
+# probability between its modes, but the LiDAR does not turn a wrong prediction into a right
+# one here.
 #
 # ## 4. Every such agent of the sample town, not one
 # One picture can be found to say anything. The official metrics over *all* the subset's agents

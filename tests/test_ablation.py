@@ -308,6 +308,9 @@ def test_ablation_refuses_data_without_splits(tmp_path):
     shutil.copy(TOWN, tmp_path / "data" / "train.tfrecord-00000-of-00001")
     with pytest.raises(ValueError, match="no test.tfrecord-\\* shards"):
         run_ablation(PROTOCOLS["quick"], tmp_path / "out", data=tmp_path / "data")
+    shutil.copy(TOWN, tmp_path / "data" / "test.tfrecord-00000-of-00001")
+    with pytest.raises(ValueError, match="no val.tfrecord-.* --val-scenes 0 runs without"):
+        run_ablation(PROTOCOLS["quick"], tmp_path / "out", data=tmp_path / "data")
 
 
 def test_a_folder_of_an_earlier_runner_is_not_mixed_with_new_runs(tmp_path):

@@ -23,9 +23,17 @@ def test_shipped_weights_are_small_finished_and_what_their_provenance_says():
         assert model.config.inputs.context_search == ("motion_aware" if row ==
                                                       "motion_aware_search" else "fixed_offset")
         assert "optimizer" not in __import__("torch").load(path, weights_only=True)
-        # Held-out test towns: it beats constant velocity on mAP and minFDE.
+        # Held-out test towns: it beats constant velocity on mAP and minFDE, and on minFDE
+        # and miss rate for every type at 3, 5 and 8 s.
         test, cv = about["test_metrics"], about["constant_velocity_test_metrics"]
         assert test["mAP"] > cv["mAP"] and test["minFDE"] < cv["minFDE"]
+        cells, cv_cells = (about[f"{who}test_metrics_by_type_and_horizon"]
+                           for who in ("", "constant_velocity_"))
+        for metric in ("minFDE", "MissRate"):
+            for kind in ("VEHICLE", "PEDESTRIAN", "CYCLIST"):
+                for step in (5, 9, 15):
+                    key = f"TYPE_{kind}_{step}"
+                    assert cells[metric][key] < cv_cells[metric][key], (name, metric, key)
 
 
 def test_demo_scores_the_sample_town_against_constant_velocity(tmp_path, capsys):

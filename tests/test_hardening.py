@@ -404,7 +404,7 @@ def test_a_failed_training_of_the_ablation_is_one_line(tmp_path, monkeypatch, ca
                          for s in range(2)])
     assert main(["ablation", "run", "--protocol", "quick", "--data", str(data), "--out",
                  str(tmp_path / "out"), "--rows", "baseline", "--seeds", "0", "--epochs", "1",
-                 "--train-scenes", "2", "--test-scenes", "2"]) == 2
+                 "--train-scenes", "2", "--test-scenes", "2", "--val-scenes", "0"]) == 2
     err = capsys.readouterr().err
     assert "training baseline-seed0 failed (exit 3)" in err and "Traceback" not in err
 

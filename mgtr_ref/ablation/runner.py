@@ -110,7 +110,9 @@ def ensure_data(protocol: Protocol, data: Path | None, out: Path, workers: int,
         for split in _splits(protocol):
             if not split_files(data, split):
                 raise ValueError(f"--data {data}: no {split}.tfrecord-* shards (make them "
-                                 f"with: mgtr-ref simulate --preset laptop --out {data})")
+                                 f"with: mgtr-ref simulate --preset laptop --out {data})"
+                                 + ("; --val-scenes 0 runs without learning curves"
+                                    if split == "val" else ""))
         return data
     data = out / "data"
     for split, scenes in _splits(protocol).items():
