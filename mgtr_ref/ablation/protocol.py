@@ -25,6 +25,35 @@ is ``PRESETS[preset]`` with its epochs replaced, the Table III row applied
 the batch order; the data stay the same). Every run is scored on the test split
 with the official metrics at its last epoch; there is no model selection on the test split.
 
+**What the protocol model can see** (``benchmarks/protocol_reach.py``, 16 sample-town scenes,
+medians over their 35 targets). Map reach is the farthest kept map token from the search centre
+in the multi-granular rows (both granularities share Ñ_m; the baseline's coarse polylines reach
+about 2.3 times as far); LiDAR→target is the share of targets whose own token receives LiDAR
+information in the encoder, on path the share of LiDAR tokens within 3 m of the true path (both
+for the LiDAR row / the motion-aware row); s/step is one training step of a batch of 16 on 2
+threads, the median of 3 to 5 and noisy (448 / 64 measured slower than 512 / 64 in two rows).
+
+=====  =====  ==  =============  =============  ==========  =========================
+Ñ_m    Ñ_l    k   map reach (m)  LiDAR→target   on path     s/step, the four rows
+=====  =====  ==  =============  =============  ==========  =========================
+128    64     16  22.5 / 23.0    100 % / 80 %   40 / 39 %   0.27 0.21 0.27 0.22
+384    128    16  52.5 / 49.6    100 % / 66 %   25 / 26 %   0.55 0.47 0.86 0.81
+448    64     16  62.7 / 57.1    100 % / 60 %   40 / 39 %   0.53 0.51 0.90 0.82
+512    64     16  70.5 / 62.6    100 % / 60 %   40 / 39 %   0.77 0.59 0.74 0.71
+768    256    32  95.4 / 89.7    100 % / 80 %   15 / 17 %   1.33 1.12 2.90 2.93
+=====  =====  ==  =============  =============  ==========  =========================
+
+The protocols keep ``small``'s 128 / 64 / 16 (first line): every target's own token hears the
+LiDAR in the LiDAR row and 40 % of its LiDAR tokens lie on the true path, but the map reaches
+22.5 m, not 60. The cheapest budgets found that reach 60 m in every row (512 / 64 / 16) cost
+about three times as much a step (2.7 to 3.2 by row), so a protocol with them would train about
+a third as many seeds in the same hours, and in the motion-aware row fewer targets' tokens hear
+the LiDAR (60 % against 80 %: more map tokens crowd the kNN); more LiDAR tokens reach farther
+but put fewer of them on the path.
+Whether the farther map is worth two thirds of the seeds is for the planner to say with the
+powered protocol's numbers; until then a run can be made with any budget by
+``benchmarks/protocol_variant.py --set inputs.num_map_tokens=512``.
+
 Every run has ``threads`` torch threads (1), whatever machine or schedule runs it: CPU kernels
 split their reductions by thread, so the same seed trained with 1 and with 2 threads ends
 apart (after one epoch of ``small`` on the sample town, 236 of 270 weight tensors differ, by
