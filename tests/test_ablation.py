@@ -341,22 +341,24 @@ def test_a_folder_made_before_validation_resumes_without_it(tmp_path):
         check_protocol(tmp_path, laptop)
 
 
-def test_plateau_flags_a_run_whose_last_epoch_brought_much_of_its_gain():
+def test_plateau_tells_a_rising_run_from_a_noisy_flat_one():
     from mgtr_ref.ablation.curves import curves_markdown, plateau
 
     def curve(maps):
         return [{"epoch": e, "loss": 10.0 - e, "val_mAP": m} for e, m in enumerate(maps, 1)]
 
-    rising, flat = plateau(curve([0.10, 0.20, 0.25])), plateau(curve([0.10, 0.20, 0.21]))
-    assert rising["share"] == pytest.approx(1 / 3) and rising["still_learning"]
-    assert flat["share"] == pytest.approx(1 / 11) and not flat["still_learning"]
-    assert plateau(curve([0.1])) is None and plateau([{"epoch": 1, "loss": 3.0}]) is None
-    assert not plateau(curve([0.10, 0.20]))["still_learning"]       # 2 epochs: no flag
-    assert plateau(curve([0.2, 0.1, 0.15]))["share"] is None         # no gain to share
-    lines = "\n".join(curves_markdown({"baseline-seed3": curve([0.10, 0.20, 0.25])},
+    rising = plateau(curve([0.10, 0.12, 0.14, 0.16, 0.18, 0.20]))
+    assert rising["verdict"] == "still rising" and rising["slope"] == pytest.approx(0.02)
+    assert rising["epochs"] == 3
+    # Noise of +-0.02 between epochs around a plateau: no verdict either way.
+    noisy = plateau(curve([0.20, 0.24, 0.21, 0.25, 0.22, 0.24, 0.21, 0.23]))
+    assert noisy["verdict"] == "flat" and noisy["epochs"] == 4
+    assert plateau(curve([0.30, 0.29, 0.27, 0.25, 0.23, 0.21]))["verdict"] == "falling"
+    assert plateau(curve([0.1, 0.2, 0.3])) is None and plateau([{"epoch": 1}]) is None
+    lines = "\n".join(curves_markdown({"baseline-seed3": curve([0.10, 0.12, 0.14, 0.16])},
                                        {"baseline": "Baseline"}))
-    assert "| Baseline, seed 3 | 9.0 → 7.0 | 0.100 0.200 0.250 | 33% *still learning* |" \
-        in lines
+    assert ("| Baseline, seed 3 | 9.0 → 6.0 | 0.100 0.120 0.140 0.160 | +0.0200 ± 0.0000 over "
+            "3: *still rising* |") in lines
     assert curves_markdown({"baseline-seed0": [{"epoch": 1, "loss": 3.0}]}, {}) == []
 
 

@@ -7,14 +7,18 @@ much as the idea. So every run of a protocol with ``val_scenes`` is scored on va
 per run and epoch, the mean training loss and the validation mAP, minFDE and miss rate
 (read from the run's ``metrics.jsonl``, ``mgtr_ref.run_log``).
 
-``plateau(curve)`` says how much of a run's validation gain came in its last epoch:
-``last_gain / total_gain``, the change of validation mAP in the last epoch over its change
-since the first. A run whose last epoch brought more than ``STILL_LEARNING`` = 25 % of its
-gain (with at least 3 epochs) is flagged *still learning* in ``results.md``; the flag informs
-the reader, it removes nothing (the failed-run rule of ``mgtr_ref.ablation.failed_runs``
-reads training losses only, fixed before any score). A hundred validation scenes make one
-epoch's mAP noisy, so read the flag with the curve beside it: ``learning_curves.png`` draws
-every run, one colour per row.
+``plateau(curve)`` asks whether a run was still improving when it stopped, against the noise
+of its own curve: the least-squares slope of validation mAP over the last half of its epochs
+(at least 3), and the slope's standard error from the epoch-to-epoch noise, estimated from all
+successive differences of the curve (their standard deviation over √2; a trend in the early
+epochs inflates it, which makes the test conservative). A run whose late slope exceeds twice
+its standard error is flagged *still rising* in ``results.md``, one that falls by as much
+*falling*. The flags inform the reader, they remove nothing (the failed-run rule of
+``mgtr_ref.ablation.failed_runs`` reads training losses only, fixed before any score).
+Validation on a few dozen scenes is noisy: on the ``quick`` protocol's 50 (seed 0, kinematic
+anchor, four rows) one epoch's mAP differed from the next by 0.010 in the median from the
+second epoch on, while the training loss fell steadily; ``learning_curves.png`` draws every run, one
+colour per row, so the reader sees both.
 
 The validation scores choose nothing: every run is tested at its last epoch.
 
@@ -26,7 +30,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-STILL_LEARNING = 0.25      # share of a run's validation gain in its last epoch that flags it
+import numpy as np
+
+RISING = 2.0              # a late slope beyond this many standard errors flags a run
 VAL_METRICS = ("mAP", "minFDE", "MissRate")
 
 
@@ -50,16 +56,22 @@ def learning_curve(run_dir) -> list[dict]:
 
 
 def plateau(curve: list[dict], key: str = "val_mAP") -> dict | None:
-    """The last epoch's change of ``key``, its change since the first epoch, their ratio and
-    whether the run is still learning (module docstring); None without 2 validated epochs."""
-    values = [p[key] for p in curve if isinstance(p.get(key), (int, float))
-              and math.isfinite(p[key])]
-    if len(values) < 2:
+    """The late slope of ``key`` (per epoch, over the last half of the epochs, at least 3), its
+    standard error from the curve's epoch-to-epoch noise, and the verdict ``"still rising"``,
+    ``"falling"`` or ``"flat"`` (module docstring); None with fewer than 4 validated epochs."""
+    values = np.array([p[key] for p in curve if isinstance(p.get(key), (int, float))
+                       and math.isfinite(p[key])], dtype=np.float64)
+    if len(values) < 4:
         return None
-    last, total = values[-1] - values[-2], values[-1] - values[0]
-    share = last / total if total > 0 else None
-    return {"last_gain": last, "total_gain": total, "share": share,
-            "still_learning": len(values) >= 3 and total > 0 and last > STILL_LEARNING * total}
+    late = values[-max(3, len(values) // 2):]
+    t = np.arange(len(late), dtype=np.float64) - (len(late) - 1) / 2
+    slope = float((t * late).sum() / (t * t).sum())
+    noise = float(np.std(np.diff(values), ddof=1) / math.sqrt(2))
+    se = noise / math.sqrt(float((t * t).sum()))
+    verdict = ("still rising" if slope > RISING * se else
+               "falling" if slope < -RISING * se else "flat")
+    return {"epochs": len(late), "slope": slope, "se": se, "noise": noise,
+            "verdict": verdict}
 
 
 def curves_markdown(curves: dict, titles: dict) -> list[str]:
@@ -68,20 +80,23 @@ def curves_markdown(curves: dict, titles: dict) -> list[str]:
     if not validated:
         return []
     lines = ["", "## Learning curves (validation towns, after every epoch)", "",
-             "Validation mAP after each epoch; the last epoch's share of the run's gain "
-             f"(*still learning* above {STILL_LEARNING:.0%}). The curves choose nothing: every "
-             "run is tested at its last epoch. Picture: `learning_curves.png`.", "",
-             "| run | training loss, first → last | validation mAP by epoch | last epoch's "
-             "share of the gain |", "|---|---|---|---|"]
+             "Validation mAP after each epoch, and its slope per epoch over the last half of "
+             "the epochs ± its standard error from the curve's epoch-to-epoch noise "
+             f"(*still rising* or *falling* beyond {RISING:g} standard errors, else flat). The "
+             "curves choose nothing: every run is tested at its last epoch. Picture: "
+             "`learning_curves.png`.", "",
+             "| run | training loss, first → last | validation mAP by epoch | late slope "
+             "(mAP per epoch) |", "|---|---|---|---|"]
     for run, curve in validated.items():
         row, _, seed = run.rpartition("-seed")
         losses = [p["loss"] for p in curve if isinstance(p.get("loss"), (int, float))]
         loss = f"{losses[0]:.1f} → {losses[-1]:.1f}" if losses else "–"
         maps = " ".join(f"{p['val_mAP']:.3f}" for p in curve if "val_mAP" in p)
         flat = plateau(curve)
-        share = ("–" if flat is None or flat["share"] is None else
-                 f"{flat['share']:.0%}" + (" *still learning*" if flat["still_learning"] else ""))
-        lines.append(f"| {titles.get(row, row)}, seed {seed} | {loss} | {maps} | {share} |")
+        slope = ("– (fewer than 4 epochs)" if flat is None else
+                 f"{flat['slope']:+.4f} ± {flat['se']:.4f} over {flat['epochs']}: "
+                 + (f"*{flat['verdict']}*" if flat["verdict"] != "flat" else "flat"))
+        lines.append(f"| {titles.get(row, row)}, seed {seed} | {loss} | {maps} | {slope} |")
     return lines
 
 

@@ -99,11 +99,14 @@ def restate(results: dict) -> dict:
 
 
 def restate_folder(where, say=print) -> dict:
-    """Restate the summary of a results folder (or file) and rewrite its three files."""
+    """Restate the summary of a results folder (or file) and rewrite its files."""
     from mgtr_ref.ablation.results import write_summary_files
 
     path = results_path(where)
     results = restate(read_results(path))
     write_summary_files(path.parent, results)
-    say(f"restated {path}, {path.parent / 'results.md'}, {path.parent / 'ablation.png'}")
+    curves = path.parent / "learning_curves.png"
+    say(f"restated {path}, {path.parent / 'results.md'}, {path.parent / 'ablation.png'}"
+        + (f", {curves}" if any("val_mAP" in point for curve in results.get(
+            "learning_curves", {}).values() for point in curve) else ""))
     return results
