@@ -30,6 +30,9 @@ chapters:
       - file: results/laptop-kinematic-seed0/README
         sections:
           - file: results/laptop-kinematic-seed0/results
+      - file: results/quick-kinematic/README
+        sections:
+          - file: results/quick-kinematic/results
       - file: results/lidar-control/README
         sections:
           - file: results/lidar-control/p1/results

@@ -166,6 +166,30 @@ ax.axis("off")
 plt.show()
 
 # %% [markdown]
+# **Were the rows trained long enough?** A step compares two rows after the same epochs; if one
+# row were still improving when the protocol stopped, the step would measure training speed
+# too. The runner scores every run on validation towns after every epoch (they choose
+# nothing). The `laptop` folder above predates that; the `quick-kinematic` folder has the
+# curves of the quick protocol's four rows (seed 0, 50 validation scenes):
+
+# %%
+curves = json.loads((RESULTS / "quick-kinematic" / "results.json").read_text())
+for run, curve in curves["learning_curves"].items():
+    print(f"{run:<26} loss {curve[0]['loss']:6.0f} -> {curve[-1]['loss']:6.0f}   "
+          "validation mAP " + " ".join(f"{p['val_mAP']:.3f}" for p in curve))
+image = plt.imread(RESULTS / "quick-kinematic" / "learning_curves.png")
+fig, ax = plt.subplots(figsize=(12, 4))
+ax.imshow(image)
+ax.axis("off")
+plt.show()
+
+# %% [markdown]
+# The training loss falls every epoch; the validation mAP stops rising after about three epochs
+# and then moves by about 0.01 from one epoch to the next, up or down. More epochs would not
+# raise it, and which row is ahead at a given epoch after the third is noise of that size:
+# `results.md` gives each run's late slope with its standard error (all four flat here).
+
+# %% [markdown]
 # ## 4. Effect sizes and noise
 # Two kinds of noise hide in one number per row:
 #
