@@ -41,8 +41,8 @@
 # | 10 the Waymo metrics | `mgtr_ref.metrics` | Sec. IV-A |
 # | 11 Table III, 12 qualitative results | `mgtr_ref.ablation`, `mgtr_ref.demo` | Sec. IV-E (Table III), IV-D (Fig. 3) |
 #
-# The book adds the [deviations](../deviations.md) (every choice the paper leaves open), the
-# [glossary](../glossary.md) (the paper's symbols and the code's names) and the formats.
+# The book adds the [deviations](../book/deviations.md) (every choice the paper leaves open), the
+# [glossary](../book/glossary.md) (the paper's symbols and the code's names) and the formats.
 
 # %% [markdown]
 # ## Setup check

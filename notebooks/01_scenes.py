@@ -35,8 +35,8 @@
 # | `signals.stop_point` | $(S, 3)$ | traffic-signal lane states, all steps flattened |
 # | `lidar.points` | $(N, 4)$ | $x, y, z$, intensity of one sweep (sensor frame) |
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 1, 3, 4, 5 and 9 of the [deviations table](../deviations.md) are the choices
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 1, 3, 4, 5 and 9 of the [deviations table](../book/deviations.md) are the choices
 # its code makes where the paper is silent or differs.
 
 # %%

@@ -27,8 +27,8 @@
 # self-driving car (`scenes`) with the sweep of a ray-cast roof LiDAR (`lidar`).
 # `mgtr-ref simulate --scenes N --seed S --out DIR` runs it all in parallel.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 1, 2, 30, 31, 32, 33 and 34 of the [deviations table](../deviations.md) are
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 1, 2, 30, 31, 32, 33 and 34 of the [deviations table](../book/deviations.md) are
 # the choices its code makes where the paper is silent or differs.
 
 # %%

@@ -30,8 +30,8 @@
 # with $o, h$ the target agent's current position and heading, $\phi$ a max-pool over the
 # polyline's points, $F_A \in \mathbb{R}^{N_a \times C}$.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 12 and 19 of the [deviations table](../deviations.md) are the choices its code
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 12 and 19 of the [deviations table](../book/deviations.md) are the choices its code
 # makes where the paper is silent or differs.
 
 # %%

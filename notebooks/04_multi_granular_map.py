@@ -28,8 +28,8 @@
 #
 # "With a high sample rate, the same road centerline will be sampled into more polylines."
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 13 and 14 of the [deviations table](../deviations.md) are the choices its code
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 13 and 14 of the [deviations table](../book/deviations.md) are the choices its code
 # makes where the paper is silent or differs.
 
 # %%

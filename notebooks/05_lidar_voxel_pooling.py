@@ -18,8 +18,8 @@
 # segmentation network (how it is built and trained is notebook 5b); here we read the 57-d
 # contract, pool it, and turn it into tokens, on a scene of the sample town.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 15 and 16 of the [deviations table](../deviations.md) are the choices its code
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 15 and 16 of the [deviations table](../book/deviations.md) are the choices its code
 # makes where the paper is silent or differs.
 
 # %%

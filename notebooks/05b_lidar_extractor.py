@@ -29,8 +29,8 @@
 # LidarMultiNet cannot be downloaded here, so `mgtr_ref.lidar_net` trains a small network of
 # its own on simulated sweeps, ships its weights, and freezes it, as the paper does.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 15, 35, 36 and 37 of the [deviations table](../deviations.md) are the choices
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 15, 35, 36 and 37 of the [deviations table](../book/deviations.md) are the choices
 # its code makes where the paper is silent or differs.
 
 # %%

@@ -30,8 +30,8 @@
 # The paper does not give $\tau$; we use 4 s, half the prediction horizon, so the kept tokens
 # centre on the middle of the constant-velocity path and reach from now to about 8 s.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; row 17 of the [deviations table](../deviations.md) is the choice its code makes
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; row 17 of the [deviations table](../book/deviations.md) is the choice its code makes
 # where the paper is silent or differs.
 
 # %%

@@ -29,8 +29,8 @@
 # $\mathcal{T}_{scene} = \mathrm{MLP}(F_e^A) \in \mathbb{R}^{N_a \times T \times 4}$, which is
 # re-encoded and fused into the agent tokens.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 18, 20 and 42 of the [deviations table](../deviations.md) are the choices its
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 18, 20 and 42 of the [deviations table](../book/deviations.md) are the choices its
 # code makes where the paper is silent or differs.
 
 # %%

@@ -28,8 +28,8 @@
 # by $\gamma = \eta \cup \theta$ (Eqs. 6-7), and GMM heads (Eq. 8); "the endpoints of predicted
 # trajectories will be used for positional embedding in the next decoder layer".
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 21, 22, 23, 24, 38 and 39 of the [deviations table](../deviations.md) are the
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 21, 22, 23, 24, 38 and 39 of the [deviations table](../book/deviations.md) are the
 # choices its code makes where the paper is silent or differs.
 
 # %%

@@ -27,8 +27,8 @@
 # \mathcal{L}_{GMM}$ with "a hard-assignment strategy that selects the best matching mode".
 # NMS leaves 6 trajectories.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 25, 26, 27, 28 and 41 of the [deviations table](../deviations.md) are the
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 25, 26, 27, 28 and 41 of the [deviations table](../book/deviations.md) are the
 # choices its code makes where the paper is silent or differs.
 
 # %%

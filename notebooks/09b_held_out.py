@@ -27,8 +27,8 @@
 # scenes are a toy version of that protocol; `mgtr-ref ablation` (notebook 11) runs the real
 # one at laptop scale, 1,200 training and 500 test scenes.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; the [deviations table](../deviations.md) lists every choice the paper leaves open.
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; the [deviations table](../book/deviations.md) lists every choice the paper leaves open.
 
 # %%
 import tempfile

@@ -33,8 +33,8 @@
 # | OverlapRate | the most likely trajectory's box hits another object | all agents of a type |
 # | mAP | AP per trajectory-type bucket, TP = best-scored match | buckets, then mean |
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; rows 6, 7, 8, 9, 10 and 11 of the [deviations table](../deviations.md) are the
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; rows 6, 7, 8, 9, 10 and 11 of the [deviations table](../book/deviations.md) are the
 # choices its code makes where the paper is silent or differs.
 
 # %%

@@ -29,8 +29,8 @@
 # where LiDAR should matter (Sec. 5), and the same code path run on the sample town in seconds
 # (Sec. 6). Nothing here retrains the committed models.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; row 44 of the [deviations table](../deviations.md) is the choice its code makes
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; row 44 of the [deviations table](../book/deviations.md) is the choice its code makes
 # where the paper is silent or differs.
 
 # %%

@@ -29,8 +29,8 @@
 # points coloured by class (Sec. 3), and the same comparison averaged over every such agent of
 # the 16 scenes (Sec. 4), which is the honest version of Sec. 3.
 #
-# **In the book.** The [glossary](../glossary.md) gives every symbol used here with its name in
-# the code; row 44 of the [deviations table](../deviations.md) is the choice its code makes
+# **In the book.** The [glossary](../book/glossary.md) gives every symbol used here with its name in
+# the code; row 44 of the [deviations table](../book/deviations.md) is the choice its code makes
 # where the paper is silent or differs.
 
 # %%

@@ -341,6 +341,30 @@ def test_a_folder_made_before_validation_resumes_without_it(tmp_path):
         check_protocol(tmp_path, laptop)
 
 
+def test_outside_git_the_code_is_named_by_the_digest_of_its_sources(tmp_path, monkeypatch):
+    """A copy of the package outside git (runs made from it recorded "unknown" before) names
+    its code by the SHA-256 of its sources: the same for an identical copy, another for a
+    changed one."""
+    import subprocess
+
+    import mgtr_ref
+    from mgtr_ref.ablation import records
+
+    package = Path(mgtr_ref.__file__).parent
+    copy = tmp_path / "mgtr_ref"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__", "weights"))
+    assert records.source_digest(copy) == records.source_digest()
+    (copy / "utils.py").write_text((copy / "utils.py").read_text() + "\n# changed\n")
+    assert records.source_digest(copy) != records.source_digest()
+
+    def no_git(*args, **kwargs):
+        raise subprocess.CalledProcessError(128, args[0])
+
+    monkeypatch.setattr(records.subprocess, "run", no_git)
+    assert records.git_commit() == ("unknown (not a git checkout; mgtr_ref sources sha256:"
+                                    f"{records.source_digest()[:16]})")
+
+
 def test_plateau_tells_a_rising_run_from_a_noisy_flat_one():
     from mgtr_ref.ablation.curves import curves_markdown, plateau
 

@@ -1,5 +1,6 @@
 """The repository stands on its own: its docstrings and book never send a reader to files
 outside it, and every section of the metrics specification they cite exists in the book."""
+import os
 import re
 from pathlib import Path
 
@@ -19,6 +20,44 @@ def test_nothing_points_outside_the_repository():
     offenders = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p, text in _texts()
                  for m in re.finditer(r"shared/(specs|tools|paper)\S*", text)]
     assert not offenders, offenders
+
+
+def _relative_links(markdown: str) -> list[str]:
+    """The targets of the Markdown links and images that are files, not web pages or anchors
+    (an anchor after the file name dropped)."""
+    targets = re.findall(r"\]\(([^)\s]+)\)", markdown)
+    return [t.split("#")[0] for t in targets
+            if not re.match(r"[a-z]+:", t) and not t.startswith("#")]
+
+
+def test_every_relative_link_of_every_notebook_and_book_page_resolves():
+    """Opened in JupyterLab from the repository root, a notebook's links (``../book/X.md``)
+    reach files of the repository; the book, which reads the notebooks one folder deeper,
+    rewrites ``../book/`` to ``../`` (``book/_ext/notebook_links.py``), which must reach the
+    same files from ``book/notebooks``. A book page's links resolve from its own folder."""
+    import json
+
+    broken = []
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads(path.read_text())["cells"]
+        text = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+        for target in _relative_links(text):
+            in_lab = (path.parent / target).resolve()
+            # The book resolves a link by its document's name (notebooks/NAME), not through
+            # the book/notebooks symlink: normalise the path as text.
+            in_book = Path(os.path.normpath(ROOT / "book" / "notebooks" /
+                                            target.replace("../book/", "../", 1)))
+            if not in_lab.is_file() or ROOT not in in_lab.parents:
+                broken.append(f"{path.name}: {target} (JupyterLab)")
+            if not in_book.is_file() or ROOT / "book" not in in_book.parents:
+                broken.append(f"{path.name}: {target} (book)")
+    for path in sorted((ROOT / "book").rglob("*.md")):
+        if "_build" in path.parts:
+            continue
+        for target in _relative_links(path.read_text()):
+            if target and not (path.parent / target).resolve().is_file():
+                broken.append(f"{path.relative_to(ROOT)}: {target}")
+    assert not broken, broken
 
 
 def test_every_cited_spec_section_is_in_the_book():

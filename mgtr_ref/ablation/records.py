@@ -1,5 +1,6 @@
 """What an ablation folder records about its own making: run names, the wall time of every
-step with the git commit that did it, and the commit of the package now.
+step with the git commit that did it, and the commit of the package now (outside git, the
+digest of its sources).
 
 ``record_timing`` appends to ``OUT/timings.jsonl`` (summed over sessions); ``timing_records``
 and ``read_timings`` read it back for the results and the planner. The runner and the results
@@ -9,6 +10,7 @@ Deviations from the paper: none (not part of the paper).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 from pathlib import Path
@@ -19,9 +21,25 @@ def run_name(row: str, seed: int) -> str:
     return f"{row}-seed{seed}"
 
 
+def source_digest(package: Path | None = None) -> str:
+    """SHA-256 of the package's Python sources: every ``*.py`` under ``package`` (default this
+    ``mgtr_ref``) in path order, each as its relative path and its bytes. Equal digests, equal
+    code, wherever the package lies."""
+    package = Path(package) if package is not None else Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
 def git_commit() -> str:
-    """HEAD of the package's git checkout, with ``+uncommitted`` if ``mgtr_ref`` has changes;
-    "unknown" outside git."""
+    """HEAD of the package's git checkout, with ``+uncommitted`` if ``mgtr_ref`` has changes.
+    Outside a git checkout (an installed package, a copy), "unknown" with the digest of the
+    package's sources (``source_digest``), which names the code as exactly: the same function
+    on a checkout of a commit gives the same digest."""
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
@@ -31,7 +49,7 @@ def git_commit() -> str:
                                ).stdout.strip()
         return head + ("+uncommitted" if dirty else "")
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return f"unknown (not a git checkout; mgtr_ref sources sha256:{source_digest()[:16]})"
 
 
 def record_timing(out: Path, step: str, seconds: float, **extra) -> None:
