@@ -116,6 +116,12 @@ def check_output_file(flag: str, path) -> None:
                          "or a socket); name a file") from None
 
 
+def check_output_folder(flag: str, path) -> None:
+    """Before any work: ``path`` is a folder, or nothing yet (it is made when written)."""
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise ValueError(f"{flag} {path}: exists and is not a folder")
+
+
 def check_device(device: str) -> str:
     """``cpu``, or a CUDA device that exists here (torch is imported only for CUDA)."""
     if device == "cpu":

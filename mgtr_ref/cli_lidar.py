@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mgtr_ref.cli_checks import check_output_file, nonnegative_int, refuse_overwriting_inputs
+from mgtr_ref.cli_checks import (check_output_file, check_output_folder, nonnegative_int,
+                                 refuse_overwriting_inputs)
 from mgtr_ref.io.lidar_files import export_points, merge_lidar_files, split_lidar_files
 from mgtr_ref.io.womd import scenario_files
 from mgtr_ref.io.womd_lidar import LaserName
@@ -33,6 +34,7 @@ def _merge(args) -> None:
     motion = scenario_files(args.motion, "--motion")
     lidar = scenario_files(args.lidar, "--lidar")
     out = Path(args.out)
+    check_output_folder("--out", out)
     _refuse_input_folder(out, motion + lidar, "--motion/--lidar")
     report = merge_lidar_files(motion, lidar, out, allow_missing=args.allow_missing)
     print(f"merged LiDAR into {report.merged} scenario(s), {len(report.files)} file(s) in {out}")
@@ -47,6 +49,7 @@ def _merge(args) -> None:
 def _split(args) -> None:
     files = scenario_files(args.data, "--data")
     out = Path(args.out)
+    check_output_folder("--out", out)
     for sub in ("motion", "lidar"):
         _refuse_input_folder(out / sub, files, "--data")
     count = split_lidar_files(files, out)

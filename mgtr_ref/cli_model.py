@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtr_ref.cli_checks import (check_device, check_output_file, nonnegative_int,
-                                 positive_int, refuse_overwriting_inputs)
+from mgtr_ref.cli_checks import (check_device, check_output_file, check_output_folder,
+                                 nonnegative_int, positive_int, refuse_overwriting_inputs)
 
 DATA_HELP = "TFRecord files, directories (their shards) or glob patterns"
 PRECISIONS = ("auto", "fp32", "bf16")  # mgtr_ref.runtime.PRECISIONS (torch is imported lazily)
@@ -123,8 +123,8 @@ def _train(args) -> None:
 
     check_device(args.device)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: not a directory")
+    check_output_folder("--out", out)
+    check_output_folder("--cache", args.cache)
     held = (sorted(p.name for p in out.iterdir()                      # hidden: the lock, parts
                    if p.name != "cache" and not p.name.startswith(".")) if out.is_dir() else [])
     if held and not (args.resume or args.overwrite):
@@ -237,6 +237,7 @@ def _preprocess(args) -> None:
     from mgtr_ref.model.mgtr import ABLATION_ROWS
     from mgtr_ref.training import prepare
 
+    check_output_folder("--cache", args.cache)
     args.data = _data_files(args.data)
     rows = ABLATION_ROWS if "all" in (args.ablation or []) else (args.ablation or [None])
     rows_of = {}                                   # rows with equal inputs share one cache

@@ -659,27 +659,6 @@ def test_merge_lidar_refuses_labels_that_do_not_match_the_points(tmp_path, town_
     assert not (tmp_path / "out" / "motion.tfrecord").exists()
 
 
-@pytest.mark.parametrize("command", [
-    ["simulate", "--scenes", "1", "--out", "{file}"],
-    ["train", "--preset", "tiny", "--data", "data_samples/handmade_intersection.tfrecord",
-     "--out", "{file}"],
-    ["split-lidar", "--data", "data_samples/handmade_intersection.tfrecord", "--out", "{file}"],
-    ["demo", "--data", "data_samples/handmade_intersection.tfrecord", "--out", "{file}"],
-    ["ablation", "run", "--protocol", "quick", "--out", "{file}"],
-    ["predict", "--checkpoint", "pretrained", "--data",
-     "data_samples/handmade_intersection.tfrecord", "--out", "{folder}/p.npz", "--png", "{file}"],
-])
-def test_a_folder_output_that_is_a_file_is_one_line(tmp_path, command, capsys):
-    """Before: FileExistsError tracebacks (simulate, demo, ablation) or worse."""
-    file = tmp_path / "a-file"
-    file.write_text("keep me")
-    args = [a.format(file=file, folder=tmp_path) for a in command]
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert err.count("error:") == 1 and "Traceback" not in err, err
-    assert file.read_text() == "keep me"
-
-
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full on this system")
 def test_printing_to_a_full_standard_output_is_one_line():
     with open("/dev/full", "w") as full:
@@ -688,3 +667,60 @@ def test_printing_to_a_full_standard_output_is_one_line():
                               stdout=full, stderr=subprocess.PIPE, text=True)
     assert done.returncode == 2
     assert done.stderr.strip() == "mgtr-ref info: error: writing: No space left on device"
+
+
+TOWN_FILE = "data_samples/town/samples.tfrecord-00000-of-00001"
+FOLDER_OUTPUTS = {      # command -> (argv with {out} the folder output, the flag named)
+    "train": (["train", "--preset", "tiny", "--data", TOWN_FILE, "--epochs", "1", "--out",
+               "{out}"], "--out"),
+    "train --cache": (["train", "--preset", "tiny", "--data", TOWN_FILE, "--epochs", "1",
+                       "--out", "{tmp}/run", "--cache", "{out}"], "--cache"),
+    "preprocess": (["preprocess", "--preset", "tiny", "--data", TOWN_FILE, "--cache", "{out}"],
+                   "--cache"),
+    "simulate": (["simulate", "--scenes", "1", "--out", "{out}"], ""),
+    "ablation": (["ablation", "--protocol", "quick", "--out", "{out}"], ""),
+    "demo": (["demo", "--data", TOWN_FILE, "--out", "{out}"], ""),
+    "predict --png": (["predict", "--checkpoint", "pretrained", "--data", TOWN_FILE, "--out",
+                       "{tmp}/p.npz", "--png", "{out}"], "--png"),
+    "split-lidar": (["split-lidar", "--data", TOWN_FILE, "--out", "{out}"], "--out"),
+    "merge-lidar": (["merge-lidar", "--motion", TOWN_FILE, "--lidar", TOWN_FILE, "--out",
+                     "{out}"], "--out"),
+}
+
+
+@pytest.mark.parametrize("command", sorted(FOLDER_OUTPUTS))
+def test_every_folder_output_that_names_a_file_is_one_line(command, tmp_path, capsys):
+    """Before: FileExistsError tracebacks (simulate, demo, ablation), then 'afile/abfbf2eb3ea6:
+    Not a directory' (preprocess, train --cache) and 'afile/motion: Not a directory'
+    (split-lidar). A folder output naming an existing file is refused with the flag and the
+    file named, before any work, and the file is left as it was."""
+    argv, flag = FOLDER_OUTPUTS[command]
+    victim = tmp_path / "a-file"
+    victim.write_bytes(b"not a folder")
+    argv = [a.format(out=victim, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("mgtr-ref")]
+    assert "Traceback" not in err and len(errors) == 1, err
+    assert f"{flag} {victim}: exists and is not a folder".strip() in errors[0], err
+    assert victim.read_bytes() == b"not a folder"
+
+
+@pytest.mark.parametrize("command", ["train", "simulate", "demo", "split-lidar", "ablation"])
+def test_a_read_only_file_system_is_one_line(command, tmp_path, monkeypatch, capsys):
+    """A folder output on a read-only file system (mkdir fails with EROFS, as it does there
+    even for root) is one line naming the folder, exit status 2."""
+    import errno
+
+    def read_only(self, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", read_only)
+    argv, _ = FOLDER_OUTPUTS[command]
+    out = tmp_path / "out"
+    assert main([a.format(out=out, tmp=tmp_path) for a in argv]) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("mgtr-ref")]
+    assert "Traceback" not in err and len(errors) == 1, err
+    assert f"error: {out}" in errors[0] and errors[0].endswith(": Read-only file system"), err
+    assert not out.exists()
