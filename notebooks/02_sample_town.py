@@ -141,11 +141,28 @@ sweep = sense(world, agents, pose[:2], float(pose[6]), float(pose[5]), LidarSpec
               np.random.default_rng(0))
 xyz = sweep.points_world()
 colors = np.array([LIDAR_COLORS[LidarClass(c)] for c in range(23)])
-fig, ax = plt.subplots(figsize=(8, 8))
-ax.scatter(xyz[:, 0], xyz[:, 1], s=0.4, c=colors[sweep.labels], lw=0)
+fig, ax = plt.subplots(figsize=(9, 8))
+ax.scatter(xyz[:, 0], xyz[:, 1], s=1.5, c=colors[sweep.labels], lw=0)
+for f in features:                         # the map's kerbs over the points, for reference
+    if isinstance(f, RoadEdge):
+        ax.plot(*f.polyline[:, :2].T, color="k", lw=0.7, alpha=0.6)
 ax.plot(*pose[:2], "^", color="#6a1b9a", ms=10)
+present = Counter(sweep.labels.tolist()).most_common(10)
+handles = [plt.Line2D([], [], color=colors[c], marker="o", ls="", ms=6,
+                      label=f"{LidarClass(c).name.lower()} ({n})") for c, n in present]
+handles += [plt.Line2D([], [], color="k", lw=1, label="road edge / kerb (map)"),
+            plt.Line2D([], [], color="#6a1b9a", marker="^", ls="", ms=8,
+                       label="the self-driving car")]
+ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
+          title="class (points): the 10 largest", title_fontsize=8)
+r = 60.0                                   # the sweep's near field, where its detail is
+ax.set_xlim(pose[0] - r, pose[0] + r)
+ax.set_ylim(pose[1] - r, pose[1] + r)
 ax.set_aspect("equal")
-ax.set_title(f"one sweep: {len(xyz)} points coloured by their Waymo class")
+ax.set_xlabel("x (m)")
+ax.set_ylabel("y (m)")
+ax.set_title(f"one sweep: {len(xyz)} points coloured by their Waymo class (60 m around the car)")
+fig.tight_layout()
 plt.show()
 hist = Counter(LidarClass(int(c)).name.lower() for c in sweep.labels)
 print("points per class:", dict(hist.most_common()))

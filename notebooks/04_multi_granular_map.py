@@ -110,9 +110,12 @@ radius = 1 / np.abs(feats[2:-2, 5]).mean()
 print(f"turning lane {turn.id}: {len(pts)} points, mean |curvature| "
       f"{np.abs(feats[2:-2, 5]).mean():.3f} 1/m, i.e. a radius of about {radius:.1f} m")
 fig, ax = plt.subplots(figsize=(5, 4))
-sc = ax.scatter(pts[:, 0], pts[:, 1], c=feats[:, 5], cmap="coolwarm", s=12, vmin=-0.2, vmax=0.2)
-plt.colorbar(sc, label="signed curvature (1/m)")
+top = float(np.abs(feats[:, 5]).max())                     # a scale that the data fills
+sc = ax.scatter(pts[:, 0], pts[:, 1], c=feats[:, 5], cmap="coolwarm", s=12, vmin=-top, vmax=top)
+plt.colorbar(sc, label="signed curvature (1/m; + left, − right)")
 ax.set_aspect("equal")
+ax.set_xlabel("x (m)")
+ax.set_ylabel("y (m)")
 ax.set_title("curvature along a turning lane")
 plt.show()
 

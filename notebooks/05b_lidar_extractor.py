@@ -155,19 +155,38 @@ def legend(ax, labels):
                        for c in top], loc="lower left", fontsize=7)
 
 
+wrong = predicted != truth
 fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharex=True, sharey=True)
-for ax, labels, title in ((axes[0], truth, "true classes"), (axes[1], predicted, "predicted")):
-    ax.scatter(xyz[:, 0], xyz[:, 1], s=0.3, c=colors[labels])
-    ax.set_title(f"{scene.scenario_id}: {title}")
+axes[0].scatter(xyz[:, 0], xyz[:, 1], s=0.3, c=colors[truth])
+axes[0].set_title(f"{scene.scenario_id}: true classes")
+legend(axes[0], truth)
+# Right: where the prediction is wrong. The two class maps agree on nearly every point, so
+# drawn side by side they look the same; the errors alone show where the network fails.
+axes[1].scatter(xyz[~wrong, 0], xyz[~wrong, 1], s=0.3, c="0.82")
+axes[1].scatter(xyz[wrong, 0], xyz[wrong, 1], s=2.0, c=colors[predicted[wrong]])
+axes[1].set_title(f"the {int(wrong.sum())} wrongly classed points ({wrong.mean():.1%}), "
+                  "coloured by the predicted class")
+legend(axes[1], predicted[wrong])
+for ax in axes:
     ax.set_aspect("equal")
     ax.set_xlim(-45, 45)
     ax.set_ylim(-45, 45)
-    legend(ax, labels)
+    ax.set_xlabel("x (m, self-driving car's frame)")
+axes[0].set_ylabel("y (m)")
 fig.tight_layout()
 plt.show()
-print("points whose class is right:", round(float((predicted == truth).mean()), 3))
+print("points whose class is right:", round(float((~wrong).mean()), 3))
+pairs = np.unique(np.stack([truth[wrong], predicted[wrong]], 1), axis=0, return_counts=True)
+for (t, p), n in sorted(zip(map(tuple, pairs[0]), pairs[1]), key=lambda x: -x[1])[:3]:
+    print(f"  {n:5d} {LidarClass(int(t)).name.lower()} points called "
+          f"{LidarClass(int(p)).name.lower()}")
 
 # %% [markdown]
+# The network and the truth agree on 96 % of the points, so the errors are drawn alone, on the
+# right: they gather at the boundaries between surfaces (kerb against sidewalk, lane markings
+# against road), the classes whose points lie side by side at nearly the same height, and on
+# few objects.
+#
 # ## The 57-d voxel feature, pooled
 # The one-hot sums to 1, the centre is the voxel's, and average pooling over length and width
 # (the height bins stay) gives the 0.8 m and 1.6 m granularities of notebook 5.

@@ -178,28 +178,40 @@ model.eval()
 with torch.no_grad():
     enc, dec = model(batch)
 sample = 0
-fig, ax = plt.subplots(figsize=(7, 6))
-colors = plt.cm.viridis(np.linspace(0, 1, len(dec.query_positions) + 1))
-for layer, pos in enumerate(dec.query_positions):
-    ax.plot(*pos[sample].T, "o", color=colors[layer], ms=6, label=f"layer {layer + 1} query")
 final = dec.trajectories[-1][sample, :, -1, :2]
-ax.plot(*final.T, "x", color=colors[-1], ms=8, mew=2, label="final endpoints")
-for k in range(final.shape[0]):
-    path = [p[sample, k].tolist() for p in dec.query_positions] + [final[k].tolist()]
-    ax.plot(*np.array(path).T, color="0.6", lw=0.8)
 truth = batch.agent_future[sample, 0][batch.agent_future_mask[sample, 0]]
-ax.plot(*truth[:, :2].T, "--", color="#d81b60", label="true future")
-ax.plot(0, 0, "k>", ms=10)
-ax.set_aspect("equal", adjustable="datalim")
-ax.legend(fontsize=8)
-ax.set_title("queries of one agent, layer by layer (its frame)")
+layers = len(dec.query_positions)
+fig, axes = plt.subplots(1, layers, figsize=(5 * layers, 5), sharex=True, sharey=True)
+for j, ax in enumerate(axes):
+    means = dec.trajectories[j][sample, :, :, :2]                     # (K, T, 2)
+    probs_j = torch.softmax(dec.logits[j][sample], -1)
+    for k in range(means.shape[0]):
+        ax.plot(*means[k].T, color="#1e88e5", lw=0.6 + 4 * float(probs_j[k]),
+                alpha=0.35 + 0.65 * float(probs_j[k] / probs_j.max()))
+    ax.plot(*dec.query_positions[j][sample].T, "o", color="#fb8c00", ms=6,
+            label="query positions (goals, then the layer before's endpoints)")
+    ax.plot(*means[:, -1].T, "x", color="#1e88e5", ms=7, mew=1.5,
+            label="its 8 s endpoints (line width: probability)")
+    ax.plot(*truth[:, :2].T, "--", color="#d81b60", lw=1.5, label="true future")
+    ax.plot(0, 0, "k>", ms=10)
+    ax.set_aspect("equal")
+    ax.set_title(f"decoder layer {j + 1} of {layers}: its 8 mean trajectories")
+    ax.set_xlabel("x (m, the agent's frame)")
+axes[0].set_ylabel("y (m)")
+axes[0].legend(fontsize=8, loc="best")
+fig.tight_layout()
 plt.show()
 
 # %% [markdown]
-# The queries hardly move between layers: in this tiny split the goals are the 12 training
-# endpoints themselves (there are fewer endpoints than $K$ per type, so they are kept as goals),
-# the anchored heads start every mode on a path from the agent's current velocity to its goal,
-# and training only learns the residual, here the bend of the left turn. Which mode is right is the classifier's job:
+# Each panel is one layer's prediction: each mode's path leaves the agent with its velocity and
+# bends towards its query position (orange), where its anchor ends, plus the learned residual;
+# the next layer's query positions are this layer's endpoints. Layer 1's most probable path
+# follows the left turn but with a kink where the turn begins; layers 2 and 3, which see the
+# tokens along that path, smooth it. The queries themselves hardly move between layers: in
+# this tiny split the goals are the 12 training endpoints (there are fewer endpoints than $K$
+# per type, so they are kept as goals), the anchored heads start every mode on a path from the
+# agent's current velocity to its goal, and training only learns the residual, here the bend of
+# the left turn. Which mode is right is the classifier's job:
 
 # %% tags=["nbval-ignore-output"]
 from mgtr_ref.model.losses import assign_modes
