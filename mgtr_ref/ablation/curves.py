@@ -55,6 +55,11 @@ def learning_curve(run_dir) -> list[dict]:
     return curve
 
 
+def validated(curves: dict) -> dict:
+    """The curves of ``{run: curve}`` with at least one validated epoch."""
+    return {run: c for run, c in curves.items() if any("val_mAP" in p for p in c)}
+
+
 def plateau(curve: list[dict], key: str = "val_mAP") -> dict | None:
     """The late slope of ``key`` (per epoch, over the last half of the epochs, at least 3), its
     standard error from the curve's epoch-to-epoch noise, and the verdict ``"still rising"``,
@@ -76,8 +81,8 @@ def plateau(curve: list[dict], key: str = "val_mAP") -> dict | None:
 
 def curves_markdown(curves: dict, titles: dict) -> list[str]:
     """The ``results.md`` section: each run's training loss and validation mAP by epoch."""
-    validated = {run: c for run, c in curves.items() if any("val_mAP" in p for p in c)}
-    if not validated:
+    scored = validated(curves)
+    if not scored:
         return []
     lines = ["", "## Learning curves (validation towns, after every epoch)", "",
              "Validation mAP after each epoch, and its slope per epoch over the last half of "
@@ -87,7 +92,7 @@ def curves_markdown(curves: dict, titles: dict) -> list[str]:
              "`learning_curves.png`.", "",
              "| run | training loss, first → last | validation mAP by epoch | late slope "
              "(mAP per epoch) |", "|---|---|---|---|"]
-    for run, curve in validated.items():
+    for run, curve in scored.items():
         row, _, seed = run.rpartition("-seed")
         losses = [p["loss"] for p in curve if isinstance(p.get("loss"), (int, float))]
         loss = f"{losses[0]:.1f} → {losses[-1]:.1f}" if losses else "–"
@@ -110,13 +115,13 @@ def plot_learning_curves(curves: dict, titles: dict, path) -> Path | None:
 
     from mgtr_ref.utils import save_figure
 
-    validated = {run: c for run, c in curves.items() if any("val_mAP" in p for p in c)}
-    if not validated:
+    scored = validated(curves)
+    if not scored:
         return None
-    rows = list(dict.fromkeys(run.rpartition("-seed")[0] for run in validated))
+    rows = list(dict.fromkeys(run.rpartition("-seed")[0] for run in scored))
     colours = dict(zip(rows, plt.get_cmap("tab10").colors, strict=False))
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for run, curve in validated.items():
+    for run, curve in scored.items():
         row = run.rpartition("-seed")[0]
         for ax, key in zip(axes, ("loss", "val_mAP"), strict=True):
             points = [(p["epoch"], p[key]) for p in curve

@@ -21,6 +21,7 @@ import json
 import time
 from pathlib import Path
 
+from mgtr_ref.ablation.curves import validated
 from mgtr_ref.ablation.inference import VarianceParts, parts_from_intervals, seed_level
 from mgtr_ref.ablation.steps import judge
 
@@ -107,6 +108,5 @@ def restate_folder(where, say=print) -> dict:
     write_summary_files(path.parent, results)
     curves = path.parent / "learning_curves.png"
     say(f"restated {path}, {path.parent / 'results.md'}, {path.parent / 'ablation.png'}"
-        + (f", {curves}" if any("val_mAP" in point for curve in results.get(
-            "learning_curves", {}).values() for point in curve) else ""))
+        + (f", {curves}" if validated(results.get("learning_curves", {})) else ""))
     return results
