@@ -43,6 +43,13 @@
 #
 # The book adds the [deviations](../book/deviations.md) (every choice the paper leaves open), the
 # [glossary](../book/glossary.md) (the paper's symbols and the code's names) and the formats.
+#
+# **The whole model in one page.** [MGTR in one page](../book/one_page.md) is
+# `mgtr_ref/one_page.py`: everything this course takes apart, from tokens to NMS and a
+# training loop, in under 500 lines of torch that import nothing of the package. Read it
+# before the course for the whole picture, or after it to see the pieces fit. It trains on
+# the sample town with `python -m mgtr_ref.one_page`, and `tests/test_one_page.py` checks that,
+# given the package's weights, it computes the package's predictions, loss and gradients.
 
 # %% [markdown]
 # ## Setup check
@@ -70,9 +77,14 @@ print("sample town and shipped weights: present")
 
 # %% [markdown]
 # ## The architecture (the paper's Fig. 2), with the sizes the package uses
-# The boxes are the model's stages, top to bottom; each is labelled with its tensor shapes
-# under the paper's configuration (`model.mgtr.paper()`) and, after the slash, under the `small`
-# preset whose shipped weights we run below. $B$ is the batch (one target agent per sample).
+# The picture follows the data as the paper's Fig. 2 does, left to right. The three kinds of
+# context come in side by side and stay separate until the encoder: each gets its own
+# encoder, one per granularity for the map and the LiDAR. The motion-aware search chooses
+# which map and LiDAR tokens a target keeps, around where it will be in τ = 4 s. The intention
+# goals enter the decoder from above, as its queries' first positions. Each box gives its sizes
+# under the paper's configuration (`model.mgtr.paper()`) and, after the slash, under the
+# `small` preset whose shipped weights we run below. $B$ is the batch (one target agent per
+# sample), $N$ the number of tokens.
 
 # %%
 from mgtr_ref.model.mgtr import paper, small
@@ -91,33 +103,66 @@ def sizes(c):
 
 
 p, s = sizes(big), sizes(little)
-stages = [
-    ("inputs", f"agents (B, A, {p['Th']}, 30), A = {p['A']}/{s['A']} | map (B, M, P, 31), "
-               f"P = {p['grans']} points | LiDAR voxels (B, L, 57)"),
-    ("polyline encoders + voxel MLPs", f"one C-d token each: C = {p['C']}/{s['C']}"),
-    ("motion-aware context search", f"keeps M = {p['M']}/{s['M']} map and "
-                                    f"L = {p['L']}/{s['L']} LiDAR tokens along the heading"),
-    ("local-attention encoder", f"{p['Je']}/{s['Je']} layers, each token attends to its "
-                                f"k = {p['k']}/{s['k']} nearest: (B, N, C)"),
-    ("future state enhancement", f"every agent's T = {p['T']} future states, fused back"),
-    ("decoder from intention goals", f"K = {p['K']}/{s['K']} queries, {p['Jd']}/{s['Jd']} "
-                                     "layers, trajectory- and motion-aware keys"),
-    ("GMM heads", "per layer: p (B, K) and (B, K, T, 7): mean, log sigma, rho, velocity"),
-    ("NMS", f"{p['modes']} trajectories (B, {p['modes']}, T, 2) and their probabilities"),
-]
-fig, ax = plt.subplots(figsize=(12, 7.5))
-for i, (name, text) in enumerate(stages):
-    y = len(stages) - 1 - i
-    ax.add_patch(plt.Rectangle((0.02, y + 0.12), 0.96, 0.76, facecolor="#e3f2fd",
-                               edgecolor="#1565c0"))
-    ax.text(0.04, y + 0.62, name, fontsize=11, weight="bold", va="center")
-    ax.text(0.04, y + 0.32, text, fontsize=9, va="center", family="monospace")
-    if i:
-        ax.annotate("", (0.5, y + 0.88), (0.5, y + 1.12), arrowprops={"arrowstyle": "->"})
-ax.set_xlim(0, 1)
-ax.set_ylim(0, len(stages))
+both = lambda key: f"{p[key]}/{s[key]}"  # noqa: E731   paper / small
+COLOURS = {"agent": "#fff3e0", "map": "#e8f5e9", "lidar": "#f3e5f5", "model": "#e3f2fd",
+           "goal": "#fffde7"}
+boxes = {  # name: (x, y, width, height, colour, title, text)
+    "agents": (0.0, 6.3, 2.7, 1.4, "agent", "agent histories",
+               f"(B, A, {p['Th']}, 30)\nA = {both('A')} agents"),
+    "map": (0.0, 3.9, 2.7, 1.6, "map", "map polylines",
+            f"{p['grans']} points\n(5 m and 10 m)\n31 features"),
+    "lidar": (0.0, 1.2, 2.7, 1.9, "lidar", "LiDAR sweep",
+              "frozen extractor ->\n0.4 m voxels pooled to\n0.8 m and 1.6 m (57)"),
+    "search": (3.2, 1.2, 2.1, 4.3, "model", "motion-aware\ncontext search",
+               f"nearest to p + τ v:\nM = {both('M')} map\nL = {both('L')} LiDAR\ntokens"),
+    "agent_enc": (5.8, 6.3, 2.5, 1.4, "agent", "agent encoder", "a polyline encoder\n(B, A, C)"),
+    "map_enc": (5.8, 3.9, 2.5, 1.6, "map", "map encoders", "2 polyline encoders,\none per granularity\n(B, M, C)"),
+    "lidar_enc": (5.8, 1.2, 2.5, 1.9, "lidar", "LiDAR encoders", "2 voxel MLPs,\none per granularity\n(B, L, C)"),
+    "encoder": (8.8, 1.2, 2.3, 6.5, "model", "local-attention\nencoder",
+                f"N = A + M + L tokens\n(B, N, C), C = {both('C')}\n\n{both('Je')} layers,"
+                f"\neach token attends\nto its k = {both('k')}\nnearest\n\n+ future state\n"
+                f"enhancement:\nevery agent's\nT = {p['T']} steps"),
+    "goals": (11.6, 7.0, 2.6, 1.3, "goal", "intention goals",
+              f"K-means, K = {both('K')}\nper agent type"),
+    "decoder": (11.6, 1.2, 2.6, 5.2, "model", "decoder",
+                f"K queries, {both('Jd')} layers:\nself-attention,\ncross-attention to\n"
+                "all agents and\nmap, LiDAR near\nτ v and each\nquery's path;\n"
+                "GMM head per layer\n(B, K, T, 7)"),
+    "nms": (14.7, 3.0, 1.9, 2.0, "model", "NMS",
+            f"{p['modes']} trajectories\n(B, {p['modes']}, T, 2)\n+ probabilities"),
+}
+fig, ax = plt.subplots(figsize=(13, 7))
+for x, y, w, h, colour, title, text in boxes.values():
+    ax.add_patch(plt.Rectangle((x, y), w, h, facecolor=COLOURS[colour], edgecolor="#37474f"))
+    ax.text(x + w / 2, y + h - 0.15, title, ha="center", va="top", fontsize=10, weight="bold")
+    ax.text(x + w / 2, y + h - 0.25 - 0.3 * (title.count("\n") + 1), text, ha="center",
+            va="top", fontsize=8.5)
+
+
+def arrow(a, b, ya=None, yb=None):
+    """From the right side of box a to the left side of box b (at heights ya, yb)."""
+    xa, y0, wa, ha = boxes[a][:4]
+    xb, y1, _, hb = boxes[b][:4]
+    ya = y0 + ha / 2 if ya is None else ya
+    yb = y1 + hb / 2 if yb is None else yb
+    ax.annotate("", (xb, yb), (xa + wa, ya), arrowprops={"arrowstyle": "->", "lw": 1.2})
+
+
+arrow("agents", "agent_enc")
+arrow("map", "search")
+arrow("lidar", "search")
+arrow("search", "map_enc", 4.7, 4.7)
+arrow("search", "lidar_enc", 2.15, 2.15)
+for branch in ("agent_enc", "map_enc", "lidar_enc"):
+    arrow(branch, "encoder")
+arrow("encoder", "decoder", 3.8, 3.8)
+ax.annotate("", (12.9, 6.4), (12.9, 7.0), arrowprops={"arrowstyle": "->", "lw": 1.2})
+arrow("decoder", "nms")
+ax.text(4.25, 6.75, "(agents: no search)", ha="center", fontsize=8, style="italic")
+ax.set_xlim(-0.1, 16.7)
+ax.set_ylim(0.9, 8.5)
 ax.axis("off")
-ax.set_title("MGTR, stage by stage (paper / small preset)")
+ax.set_title("MGTR's data flow (the paper's Fig. 2); sizes paper / small preset")
 plt.show()
 
 # %% [markdown]

@@ -84,9 +84,12 @@ def test_its_shipped_inputs_are_what_the_package_writes():
     fresh = one_page_inputs()
     assert sorted(shipped.files) == sorted(fresh)
     assert sorted(fresh) == sorted([f.name for f in fields(Batch)] + ["goals"])
-    for name, value in fresh.items():
-        assert shipped[name].dtype == value.dtype, name
-        np.testing.assert_array_equal(shipped[name], value, err_msg=name)
+    for name, value in fresh.items():   # floats to rounding: the LiDAR extractor's sums
+        assert shipped[name].dtype == value.dtype, name          # may split by CPU and thread
+        if value.dtype.kind == "f":
+            np.testing.assert_allclose(shipped[name], value, rtol=1e-5, atol=1e-5, err_msg=name)
+        else:
+            np.testing.assert_array_equal(shipped[name], value, err_msg=name)
 
 
 def test_it_computes_the_package_model(town, models):
