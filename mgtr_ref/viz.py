@@ -3,7 +3,8 @@
 ``draw_scenario`` shows the map styled by feature type, agents as oriented boxes coloured by
 type (the self-driving car in its own colour), each agent's history and, for the tracks to
 predict, the ground-truth future; traffic-signal states at the shown step; optionally the LiDAR
-sweep coloured by semantic class, and predicted modes with their probabilities.
+sweep coloured by semantic class, and predicted modes with their probabilities;
+``scenario_legend`` explains them beside the axes (the LiDAR classes by their point counts).
 
 Taught in notebook 01 (``notebooks/01_scenes.ipynb``).
 
@@ -34,13 +35,15 @@ LIDAR_COLORS = {
     LidarClass.BUS: "#283593", LidarClass.OTHER_VEHICLE: "#5c6bc0",
     LidarClass.MOTORCYCLIST: "#00838f", LidarClass.BICYCLIST: "#2e7d32",
     LidarClass.PEDESTRIAN: "#c62828", LidarClass.SIGN: "#f9a825",
-    LidarClass.TRAFFIC_LIGHT: "#ff6f00", LidarClass.POLE: "#6d4c41",
+    LidarClass.TRAFFIC_LIGHT: "#ff6f00", LidarClass.POLE: "#ab47bc",
     LidarClass.CONSTRUCTION_CONE: "#ff3d00", LidarClass.BICYCLE: "#66bb6a",
-    LidarClass.MOTORCYCLE: "#26a69a", LidarClass.BUILDING: "#8d6e63",
-    LidarClass.VEGETATION: "#7cb342", LidarClass.TREE_TRUNK: "#4e342e",
+    LidarClass.MOTORCYCLE: "#26a69a", LidarClass.BUILDING: "#6d4c41",
+    LidarClass.VEGETATION: "#7cb342", LidarClass.TREE_TRUNK: "#3e2723",
     LidarClass.CURB: "#212121", LidarClass.ROAD: "#9e9e9e", LidarClass.LANE_MARKER: "#fafafa",
-    LidarClass.OTHER_GROUND: "#a1887f", LidarClass.WALKABLE: "#d7ccc8",
-    LidarClass.SIDEWALK: "#bcaaa4"}
+    LidarClass.OTHER_GROUND: "#c8b89a", LidarClass.WALKABLE: "#4dd0e1",
+    LidarClass.SIDEWALK: "#f48fb1"}
+# The ground a pedestrian may walk on stands out from the rest: sidewalk pink, other walkable
+# ground cyan, other ground tan, buildings brown, poles purple (not the buildings' brown).
 
 
 def _road_line_style(line_type: int) -> dict:
@@ -216,22 +219,47 @@ def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
     ax.set_ylabel("y (m)")
     ax.set_title(f"scenario {scenario.scenario_id}, step {t} (t = {t * 0.1:.1f} s)", fontsize=10)
     if legend:
-        handles = [Patch(color=AGENT_COLORS[k], label=k.name.lower()) for k in
-                   (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
-        handles += [Patch(color=SDC_COLOR, label="self-driving car"),
-                    Line2D([], [], color="k", ls="--", label="future (to predict)"),
-                    Line2D([], [], color="k", alpha=0.5, label="history"),
-                    Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[4], mec="k",
-                           label="signal: stop (\u25b2 arrow)"),
-                    Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[6], mec="k",
-                           label="signal: go"),
-                    Line2D([], [], ls="", marker="8", color="#b71c1c", mec="white", ms=8,
-                           label="stop sign")]
-        if predictions:
-            handles.append(Line2D([], [], color="#ff8f00", label="predicted modes"))
-        ax.legend(handles=handles + lidar_handles, loc="upper left", fontsize=6,
-                  ncol=2 if lidar_handles else 1, framealpha=0.85)
+        scenario_legend(ax, scenario, lidar=bool(lidar_handles), predictions=bool(predictions))
     return ax
+
+
+def scenario_legend(ax, scenario: Scenario, *, lidar: bool = True, predictions: bool = False,
+                    max_lidar_classes: int = 8, beside: bool = True) -> None:
+    """Two legends outside ``ax``, to its right, where they cover nothing (or, with ``beside``
+    False, inside ``ax``: an empty axes kept for them): what the marks of ``draw_scenario``
+    mean (top), and the sweep's LiDAR classes with their point counts, the commonest
+    ``max_lidar_classes`` first and the rest summed in one line (bottom)."""
+    x = 1.02 if beside else 0.0
+    handles = [Patch(color=AGENT_COLORS[k], label=k.name.lower()) for k in
+               (ObjectType.VEHICLE, ObjectType.PEDESTRIAN, ObjectType.CYCLIST)]
+    handles += [Patch(color=SDC_COLOR, label="self-driving car"),
+                Line2D([], [], color="k", ls="--", label="future (to predict)"),
+                Line2D([], [], color="k", alpha=0.5, label="history"),
+                Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[4], mec="k",
+                       label="signal: stop (\u25b2 arrow)"),
+                Line2D([], [], ls="", marker="o", color=SIGNAL_COLORS[6], mec="k",
+                       label="signal: go"),
+                Line2D([], [], ls="", marker="8", color="#b71c1c", mec="white", ms=8,
+                       label="stop sign")]
+    if predictions:
+        handles.append(Line2D([], [], color="#ff8f00", label="predicted modes"))
+    marks = ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(x, 1.0),
+                      fontsize=7, title="scene", title_fontsize=8)
+    if not lidar or scenario.lidar is None:
+        return
+    labels, counts = np.unique(scenario.lidar.labels, return_counts=True)
+    order = np.argsort(-counts, kind="stable")                      # commonest first
+    colors = lidar_palette()
+    shown = [Line2D([], [], ls="", marker="o", ms=5, color=colors[labels[i]], mec="#616161",
+                    mew=0.5, label=f"{LidarClass(labels[i]).name.lower()} ({counts[i]})")
+             for i in order[:max_lidar_classes]]
+    rest = order[max_lidar_classes:]
+    if len(rest):
+        shown.append(Line2D([], [], ls="", label=f"{len(rest)} other classes "
+                                                  f"({counts[rest].sum()})"))
+    ax.add_artist(marks)                     # a second ax.legend would replace the first
+    ax.legend(handles=shown, loc="lower left", bbox_to_anchor=(x, 0.0), fontsize=7,
+              title="LiDAR class (points)", title_fontsize=8)
 
 
 def picture_paths(folder, scenarios) -> list[Path]:
@@ -245,7 +273,7 @@ def picture_paths(folder, scenarios) -> list[Path]:
 def save_scenario_png(scenario: Scenario, path, **kwargs) -> None:
     """Draw ``scenario`` (see ``draw_scenario``) and write it as a PNG file (atomically:
     ``mgtr_ref.utils.save_figure``)."""
-    fig, ax = plt.subplots(figsize=(8, 8))
+    fig, ax = plt.subplots(figsize=(10.5, 8))          # the legends stand to the right
     draw_scenario(scenario, ax, **kwargs)
     fig.tight_layout()
     save_figure(fig, path, dpi=130)

@@ -197,12 +197,14 @@ assert len(points.xyz) == len(town_scene.lidar.points) and gap < 1e-4
 # north-south vehicles have started.
 
 # %%
-from mgtr_ref.viz import draw_scenario
+from mgtr_ref.viz import draw_scenario, scenario_legend
 
-fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
-draw_scenario(scene, axes[0])
+fig, axes = plt.subplots(1, 3, figsize=(15, 6.5), width_ratios=(1, 1, 0.28))
+draw_scenario(scene, axes[0], legend=False)
 draw_scenario(scene, axes[1], time_index=60, lidar=False, legend=False,
               extent=(-60, 60, -60, 60))
+axes[2].axis("off")                  # a column for the legends: marks, and the left's LiDAR
+scenario_legend(axes[2], scene, beside=False)
 fig.tight_layout()
 plt.show()
 

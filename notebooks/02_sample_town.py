@@ -194,7 +194,7 @@ predict = Counter(int(s.tracks.object_types[r.track_index]) for s in scenes
 print(len(scenes), "scenes; tracks to predict per type (1 vehicle, 2 pedestrian, 3 cyclist):",
       dict(sorted(predict.items())))
 busiest = max(scenes, key=lambda s: (len(s.tracks_to_predict), len(s.tracks.ids)))
-fig, ax = plt.subplots(figsize=(9, 9))
+fig, ax = plt.subplots(figsize=(11.5, 9))   # the legends stand to the right
 draw_scenario(busiest, ax)
 plt.show()
 

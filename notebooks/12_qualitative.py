@@ -123,11 +123,12 @@ for subset in ("pedestrian_unmapped", "vehicle_construction"):
 # %% [markdown]
 # ## 3. The two cases, baseline against the full model
 # Each panel is zoomed to the agent: the map's lines, the LiDAR points coloured by class
-# (sidewalk and walkable ground in light browns, cones in orange), the agent's history and true
+# (sidewalk pink, other walkable ground cyan, cones orange;
+# the legend beside the top right panel lists the commonest classes), the agent's history and true
 # future (dashed), and the model's six modes with their probabilities (line width and label).
 
 # %%
-fig, axes = plt.subplots(2, 2, figsize=(13, 13))
+fig, axes = plt.subplots(2, 2, figsize=(15, 13))
 titles = {"baseline": "baseline (map only)", "motion_aware_search": "full MGTR (map + LiDAR)"}
 for r, (subset, (scene, track, _)) in enumerate(cases.items()):
     path = scene.tracks.states[track][scene.tracks.valid[track], :2]
@@ -135,7 +136,7 @@ for r, (subset, (scene, track, _)) in enumerate(cases.items()):
     half = max(np.ptp(path, axis=0).max() / 2 + 12.0, 18.0)
     for c, row in enumerate(("baseline", "motion_aware_search")):
         shown = {track: predictions_by_track(scene, predictions[row])[track]}
-        ax = draw_scenario(scene, axes[r, c], predictions=shown, legend=(r, c) == (0, 0),
+        ax = draw_scenario(scene, axes[r, c], predictions=shown, legend=(r, c) == (0, 1),
                            extent=(centre[0] - half, centre[0] + half,
                                    centre[1] - half, centre[1] + half))
         err = final_error(predictions[row], scene, track)[0].min()

@@ -91,3 +91,27 @@ def test_info_can_skip_corrupt_records(tmp_path, capsys):
     assert len(json.loads(captured.out)) == 3
     assert "skipped 1 corrupt record(s)" in captured.err
     assert "record 0 (byte offset 0)" in captured.err
+
+
+def test_the_scene_legends_stand_beside_the_scene_and_rank_the_lidar_classes(sample_scene):
+    """Two legends right of the axes (none covers the scene); the LiDAR one names the
+    sweep's commonest classes first, with their point counts, and sums the rest."""
+    import matplotlib.pyplot as plt
+    from matplotlib.legend import Legend
+
+    from mgtr_ref.viz import draw_scenario
+
+    ax = draw_scenario(sample_scene)
+    fig = ax.figure
+    fig.canvas.draw()
+    legends = [a for a in ax.get_children() if isinstance(a, Legend)]
+    assert len(legends) == 2
+    box = ax.get_window_extent()
+    assert all(leg.get_window_extent().x0 >= box.x1 for leg in legends)
+    lidar = next(leg for leg in legends if "LiDAR" in leg.get_title().get_text())
+    texts = [t.get_text() for t in lidar.get_texts()]
+    labels, counts = np.unique(sample_scene.lidar.labels, return_counts=True)
+    ranked = sorted(counts, reverse=True)
+    shown = [int(t.rsplit("(", 1)[1].rstrip(")")) for t in texts if "other classes" not in t]
+    assert shown == ranked[:len(shown)] and len(shown) == min(8, len(labels))
+    plt.close(fig)
