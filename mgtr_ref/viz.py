@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib.patheffects as path_effects
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
@@ -147,14 +148,17 @@ def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
             for c in np.unique(labels)]
 
 
+HALO = [path_effects.withStroke(linewidth=2.5, foreground="white")]  # labels over lines
+
+
 def draw_predictions(ax, predictions: dict) -> None:
     """``predictions``: track index -> (trajectories (K, T, 2) world frame, probabilities (K,))."""
     for trajectories, probs in predictions.values():
         for traj, p in zip(np.asarray(trajectories), np.asarray(probs), strict=True):
             ax.plot(*traj.T, color="#ff8f00", lw=1.0 + 2.0 * p, alpha=0.35 + 0.65 * p, zorder=6)
             ax.plot(*traj[-1], marker="o", ms=3, color="#ff8f00", zorder=6)
-            ax.annotate(f"{p:.2f}", traj[-1], fontsize=6, xytext=(2, 2),
-                        textcoords="offset points", zorder=9)
+            ax.annotate(f"{p:.2f}", traj[-1], fontsize=7.5, xytext=(2, 2),
+                        textcoords="offset points", zorder=9, path_effects=HALO)
 
 
 def scene_extent(scenario: Scenario, t: int, margin: float = 15.0) -> tuple[float, ...]:

@@ -261,6 +261,16 @@ fig.tight_layout()
 plt.show()
 
 # %% [markdown]
+# How to read it: each mode is drawn with a width and opacity that grow with its probability,
+# which the label at its endpoint gives. Each target has one bold, smooth mode near its true
+# future, and faint modes that wander from step to step. The faint ones are modes that no
+# training example was assigned to. Hard assignment fits the means of one mode per example,
+# the one whose goal lies nearest the true endpoint. With 12 targets and 8 goals per type,
+# most modes of a target are never fitted: their 80 per-step offsets come from the shared
+# regression head applied to query content it was never fitted on, and only the
+# classification loss, which pushes their probability towards 0, is about them.
+
+# %% [markdown]
 # ## Implement it
 # Now write the loss's Gaussian term, its assignment and the NMS yourself. Each cell below holds a stub with its docstring and
 # shapes: fill in its body and run the cell. `check_code` runs your function and the
