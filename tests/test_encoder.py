@@ -303,3 +303,24 @@ def test_batches_of_other_sizes_give_encoder_shapes_from_few_buckets(tiny_setup)
     for h in hooks:
         h.remove()
     assert seen and all(bucket(rows) == rows for rows in seen)
+
+
+def test_the_lidar_input_scale_multiplies_each_part_of_the_voxel_feature(tiny_setup):
+    """``lidar_input_scale`` (learned features, class one-hot, centre) acts as if the 57-d
+    features had been scaled part by part before the voxel MLPs, and (1, 1, 1) changes
+    nothing."""
+    from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, CLASS_SLICE, FEATURE_SLICE
+
+    scene, inputs, encoder = tiny_setup
+    batch = collate(scene_samples(scene, inputs), inputs)
+    assert batch.lidar_token_mask.any()
+    scaled = MGTREncoder(inputs, replace(model_config.tiny(),
+                                         lidar_input_scale=(0.25, 3.0, 0.05))).eval()
+    scaled.load_state_dict(encoder.state_dict())             # the scale is no weight
+    by_hand = batch.lidar_features.clone()
+    for part, factor in ((FEATURE_SLICE, 0.25), (CLASS_SLICE, 3.0), (CENTRE_SLICE, 0.05)):
+        by_hand[..., part] *= factor
+    with torch.no_grad():
+        expected = encoder(replace(batch, lidar_features=by_hand)).tokens
+        torch.testing.assert_close(scaled(batch).tokens, expected, atol=1e-6, rtol=1e-6)
+        assert not torch.allclose(scaled(batch).tokens, encoder(batch).tokens, atol=1e-3)

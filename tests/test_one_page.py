@@ -59,6 +59,7 @@ def test_its_config_is_the_tiny_preset():
     assert (c.agent_hidden, c.map_hidden, c.lidar_hidden, c.future_hidden) == (
         enc.agent_hidden, enc.map_hidden, enc.lidar_hidden, enc.future_hidden)
     assert (enc.agent_pre_layers, enc.map_pre_layers, enc.dropout, dec.dropout) == (1, 3, 0, 0)
+    assert enc.lidar_input_scale == (1.0, 1.0, 1.0)            # the voxel features as given
     assert (c.goals, c.decoder_layers, c.ffn, c.stride, c.steps, c.modes) == (
         dec.num_goals, dec.num_layers, dec.ffn_dim, dec.trajectory_stride, dec.future_steps,
         dec.num_modes)

@@ -30,6 +30,9 @@ class EncoderConfig:
     future_steps: int = 80          # T of the future-state head (Sec. III-B.2)
     future_hidden: int = 512        # width of the future-state MLPs (MTR)
     use_lidar: bool = True          # include LiDAR tokens (ablation "+ multi-granular LiDAR")
+    lidar_input_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)  # multipliers of the 57-d
+    #   voxel feature's parts before the voxel MLPs: learned features, class one-hot, centre
+    #   (ours; 1, 1, 1: as the extractor gives them, std about 4, 0.1-0.5 and 19/5/1.4 m)
     attention_chunk: int = 256      # query tokens processed at once (bounds memory; ours)
 
 

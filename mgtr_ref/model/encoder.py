@@ -25,6 +25,7 @@ from torch import nn
 from mgtr_ref.inputs.agent_polylines import NUM_AGENT_FEATURES
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.lidar_voxels import NUM_VOXEL_FEATURES
+from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, CLASS_SLICE, FEATURE_SLICE
 from mgtr_ref.inputs.map_polylines import NUM_MAP_FEATURES
 from mgtr_ref.inputs.sample import Batch
 from mgtr_ref.model.config import EncoderConfig
@@ -77,6 +78,11 @@ class MGTREncoder(nn.Module):
         self.lidar_mlps = nn.ModuleList(  # built only for rows that use LiDAR tokens
             mlp([NUM_VOXEL_FEATURES, config.lidar_hidden, d], final_activation=False)
             for _ in range(inputs.num_lidar_granularities if config.use_lidar else 0))
+        learned, classes, centre = config.lidar_input_scale       # per part of the 57-d V
+        scale = torch.cat([torch.full((s.stop - s.start,), float(v)) for s, v in
+                           ((FEATURE_SLICE, learned), (CLASS_SLICE, classes),
+                            (CENTRE_SLICE, centre))])
+        self.register_buffer("lidar_scale", scale, persistent=False)            # (57,)
         self.layers = nn.ModuleList(
             LocalAttentionLayer(d, config.num_heads, config.ffn_dim, config.dropout)
             for _ in range(config.num_layers))
@@ -92,7 +98,7 @@ class MGTREncoder(nn.Module):
         pos = [batch.agent_positions, batch.map_positions]
         masks = [batch.agent_token_mask, batch.map_token_mask]
         if self.config.use_lidar:
-            f_l = _by_granularity(self.lidar_mlps, batch.lidar_features,
+            f_l = _by_granularity(self.lidar_mlps, batch.lidar_features * self.lidar_scale,
                                   batch.lidar_granularity, batch.lidar_token_mask)  # F_L
             parts.append(f_l)
             pos.append(batch.lidar_positions)
