@@ -19,6 +19,7 @@ chapters:
   - file: notebooks/10_metrics
   - file: notebooks/11_ablation
   - file: notebooks/12_qualitative
+  - file: one_page
   - file: results/index
     sections:
       - file: results/laptop/results
@@ -38,6 +39,8 @@ chapters:
           - file: results/lidar-control/p1/results
           - file: results/lidar-control/p0/results
           - file: results/lidar-control/p1-lidar-at-agent/results
+          - file: results/lidar-control/p1-kinematic/results
+          - file: results/lidar-control/p0-kinematic/results
   - file: deviations
   - file: reference
   - file: womd_metrics
