@@ -41,6 +41,7 @@ chapters:
           - file: results/lidar-control/p1-lidar-at-agent/results
           - file: results/lidar-control/p1-kinematic/results
           - file: results/lidar-control/p0-kinematic/results
+          - file: results/lidar-control/p1-kinematic-scaled/results
   - file: deviations
   - file: reference
   - file: womd_metrics

@@ -409,3 +409,15 @@ def test_after_a_failed_training_no_new_one_starts_and_the_running_ones_finish(t
     assert "no such row" in (tmp_path / "logs" / "broken.log").read_text()
     steps = [json.loads(line)["step"] for line in (tmp_path / "timings.jsonl").open()]
     assert steps == ["train slow"]
+
+
+def test_results_md_names_each_steps_code_without_cutting_its_marks():
+    """A step run with uncommitted changes keeps its ``+uncommitted``, and one run outside a
+    git checkout shows its sources' digest (both were cut to 12 characters)."""
+    from mgtr_ref.ablation.report import short_commit
+
+    sha = "615c3ba834964bc04b67f93002da85a491e1098f"
+    assert short_commit(sha) == "615c3ba83496"
+    assert short_commit(sha + "+uncommitted") == "615c3ba83496+uncommitted"
+    assert short_commit("unknown (not a git checkout; mgtr_ref sources sha256:cc618fbca1f208ab)"
+                        ) == "sources cc618fbca1f208ab"

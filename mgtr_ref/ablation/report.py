@@ -152,6 +152,15 @@ def _rule_lines(results: dict) -> list[str]:
                 f"{f['row']} seed {f['seed']} ({f['why']})" for f in failed))]
 
 
+def short_commit(commit: str) -> str:
+    """A step's ``git_commit`` as ``results.md`` lists it: 12 hex digits and its
+    ``+uncommitted`` mark, or, for code outside a git checkout, its sources' digest."""
+    if commit.startswith("unknown"):
+        return "sources " + commit.rsplit("sha256:", 1)[-1].rstrip(")")
+    head, plus, rest = commit.partition("+")
+    return head[:12] + plus + rest
+
+
 def results_markdown(results: dict) -> str:
     """The whole ``results.md`` (module docstring)."""
     p, meta, rows, titles = results["protocol"], results["meta"], \
@@ -159,7 +168,7 @@ def results_markdown(results: dict) -> str:
     lines = [f"# Table III, protocol `{p['name']}`", "",
              f"- command: `{meta['command']}`",
              f"- git commit: `{meta['git_commit']}`, {meta['date']}"
-             + (f" (steps run at {', '.join(f'`{c[:12]}`' for c in meta['step_commits'])})"
+             + (f" (steps run at {', '.join(f'`{short_commit(c)}`' for c in meta['step_commits'])})"
                 if meta.get("step_commits") else ""),
              f"- machine: {meta['cpu']}, {meta['cores']} core(s)"
              + (f", GPU {meta['gpu']}" if meta.get("gpu") else "")
