@@ -133,6 +133,8 @@ ax.set_xlim(-8, 8)
 ax.set_ylim(-7, 7)
 ax.legend(loc="lower right", fontsize=8)
 ax.set_title("miss box at 8 s, aligned with the ground truth's heading")
+ax.set_xlabel("x from the true 8 s position (m)")
+ax.set_ylabel("y from the true 8 s position (m)")
 v = np.linspace(0, 15, 200).astype(np.float32)
 axes[1].plot(v, _speed_scale(v, CHALLENGE))
 axes[1].set_xlabel("current speed (m/s)")
@@ -260,13 +262,18 @@ path_xy = np.stack([np.arange(16) * 5.0 + 5.0, np.zeros(16)], -1)     # 10 m/s a
 boxes = np.c_[path_xy, np.full(16, 4.5), np.full(16, 2.0), np.zeros(16)]
 parked = np.tile([[80.0, 0.8, 4.5, 2.0, 0.3]], (16, 1))
 hit = boxes_overlap(boxes, parked)
-fig, ax = plt.subplots(figsize=(10, 2.8))
+fig, ax = plt.subplots(figsize=(11, 3.2))
 for corners, h in zip(box_corners(boxes), hit, strict=True):
-    ax.fill(*corners.T, fill=False, color="#c62828" if h else "#1565c0", lw=1)
+    ax.fill(*corners.T, fill=False, color="#c62828" if h else "#1565c0", lw=1.2)
 ax.fill(*box_corners(parked[:1])[0].T, color="0.6")
 ax.set_aspect("equal")
-ax.set_title("predicted boxes at 2 Hz (red: overlapping the grey parked car), steps "
-             f"{np.flatnonzero(hit).tolist()}")
+ax.set_xlim(0, 88)
+ax.set_ylim(-4, 4)
+ax.set_xlabel("x (m)")
+ax.set_ylabel("y (m)")
+when = ", ".join(f"{(i + 1) * 0.5:.1f} s" for i in np.flatnonzero(hit))
+ax.set_title("the predicted car's box every 0.5 s (blue); red where it overlaps the grey "
+             f"parked car: at {when}")
 plt.show()
 
 # %% [markdown]
