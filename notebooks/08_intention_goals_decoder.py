@@ -256,11 +256,11 @@ for j, layer in enumerate(layer_refinement(shipped, town_batch), 1):
           f"mode ends {layer['learning_mode_error_m']:.2f} m from the truth "
           f"(its goal: {layer['goal_error_m']:.2f} m)")
 moves = {}
-for kind in ("agents", "map", "lidar"):
-    change = prediction_change(shipped, town_batch, kind)
-    moves[kind] = float(change["endpoint_m"].mean())
+for kind in ("agents", "map", "lidar"):   # total variation to one decimal: the LiDAR's is
+    change = prediction_change(shipped, town_batch, kind)    # 0.1149 on one CPU, 0.115+ on
+    moves[kind] = float(change["endpoint_m"].mean())         # another, so 0.11 or 0.12
     print(f"without {kind:6}: endpoints move {moves[kind]:.2f} m, mode probabilities "
-          f"{float(change['probability_tv'].mean()):.2f} (total variation)")
+          f"{float(change['probability_tv'].mean()):.1f} (total variation)")
 assert moves["lidar"] < moves["map"]
 
 # %% [markdown]
