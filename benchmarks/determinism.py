@@ -15,7 +15,7 @@ makes the run slow.
 
 Measured on 2 cores (2026-12-25, torch 2.13.0+cpu, AMD EPYC with AVX-512), 200 fresh
 processes, 2 threads, 3 steps: every one of the 218 gradients, the loss, every leaf module's
-output at every step and the weights after the last step had one value in all 200 (14 min).
+output at every step and the weights after the last step had one value in all 200 (16 min).
 On one machine, then, CPU training is bit-exact here. Between machines it is not: the same
 code gave another value in the fifth digit of a notebook 08 figure on the previous session's
 machine, and another seed-level result of the quick protocol (``book/results/lidar-control``).
