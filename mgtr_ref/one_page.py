@@ -101,6 +101,7 @@ def sine_encoding(xy, d):
     j = torch.arange(half, dtype=torch.float32)
     freq = 10000.0 ** (2 * torch.div(j, 2, rounding_mode="floor") / half)       # (d/2,)
     angles = xy[..., None].float() * 2 * math.pi / freq                         # (..., 2, d/2)
+    # (..., 2, d/2)
     enc = torch.stack([angles[..., 0::2].sin(), angles[..., 1::2].cos()], -1).flatten(-2)
     return torch.cat([enc[..., 1, :], enc[..., 0, :]], -1)
 
@@ -114,7 +115,7 @@ def nearest(d, count):
     """Membership (..., Q) bool of the ``count`` smallest finite d (..., Q), ties to the
     lower index (a stable sort): kappa, theta and eta all pick tokens this way."""
     order = d.sort(dim=-1, stable=True).indices[..., :count]                   # (..., count)
-    finite = torch.isfinite(d.gather(-1, order))
+    finite = torch.isfinite(d.gather(-1, order))                                 # (..., count)
     return torch.zeros_like(d, dtype=torch.bool).scatter(-1, order, finite)
 
 
@@ -181,7 +182,9 @@ class FutureState(nn.Module):
     def forward(self, tokens, positions, mask):            # (B, A, C), (B, A, 3), (B, A)
         b, a, _ = tokens.shape
         future = self.head(tokens).view(b, a, self.steps, 4)            # offsets (B, A, T, 4)
+        # (B,A,T,4)
         future = torch.cat([future[..., :2] + positions[..., None, :2], future[..., 2:]], -1)
+        # (B, A, T, 1)
         t = torch.linspace(1 / self.steps, 1.0, self.steps).expand(b, a, -1)[..., None]
         encoded = self.encode(torch.cat([future, t], -1), mask[..., None].expand(-1, -1,
                                                                                self.steps))
@@ -210,7 +213,9 @@ class Encoder(nn.Module):
         f_l = by_granularity(self.lidar_mlps, b["lidar_features"], b["lidar_granularity"],
                              b["lidar_token_mask"])                                 # (B, L, C)
         x = torch.cat([f_a, f_m, f_l], 1)                                           # (B, N, C)
+        # (B,N,3)
         pos = torch.cat([b["agent_positions"], b["map_positions"], b["lidar_positions"]], 1)
+        # (B,N)
         mask = torch.cat([b["agent_token_mask"], b["map_token_mask"], b["lidar_token_mask"]], 1)
         # kappa of Eq. 3, once for all layers: the k nearest valid tokens (3-D), itself included
         d = distances(pos, pos).masked_fill(~mask[:, None], float("inf"))          # (B, N, N)
@@ -297,6 +302,7 @@ class Decoder(nn.Module):
         context = tokens + sine_encoding(enc["positions"][..., :2], c.d)             # + PE
         centre = c.search_horizon * velocity                 # motion-aware: tau v (B, 2)
         position = self.goals[type_row(types)]               # each query starts at its goal
+        # (B,K,1,2), (B,K,C)
         path, content = position[:, :, None], torch.zeros(*position.shape[:2], c.d)
         s = torch.arange(1, c.steps + 1)[:, None] / c.steps                          # (T, 1)
         logits, trajectories = [], []
@@ -345,7 +351,7 @@ def loss(model, b, c: Config):
     enc, logits, trajectories = model(b)
     future, mask = b["agent_future"][:, 0], b["agent_future_mask"][:, 0].float()   # (B, T, 4)
     has = (mask.sum(1) > 0).float()
-    last = torch.where(mask.bool(), torch.arange(c.steps), -1).amax(1).clamp(min=0)
+    last = torch.where(mask.bool(), torch.arange(c.steps), -1).amax(1).clamp(min=0)   # (B,)
     end = future[torch.arange(len(last)), last, :2]                  # last true position (B, 2)
     goals = model.decoder.goals[type_row(b["agent_types"][:, 0])]                  # (B, K, 2)
     mode = torch.linalg.norm(goals - end[:, None], dim=-1).argmin(1)               # (B,)
@@ -373,7 +379,7 @@ def predict(model, b, c: Config):
     _, logits, trajectories = model(b)
     probs, ends = logits[-1].softmax(-1), trajectories[-1][:, :, -1, :2]            # (B, K)
     rows = torch.arange(len(probs))
-    alive = torch.ones_like(probs, dtype=torch.bool)
+    alive = torch.ones_like(probs, dtype=torch.bool)                                 # (B, K)
     taken = torch.zeros_like(alive)
     picks = []
     for _ in range(c.modes):             # the most probable candidate not yet suppressed ...

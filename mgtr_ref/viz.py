@@ -134,18 +134,16 @@ def lidar_palette() -> np.ndarray:
     return np.array([LIDAR_COLORS.get(int(c), "#bdbdbd") for c in range(len(LidarClass))])
 
 
-def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> list:
-    """LiDAR points in the world frame, coloured by class; returns legend handles."""
+def draw_lidar(ax, scenario: Scenario, max_points: int = 40000) -> None:
+    """LiDAR points in the world frame, coloured by class (``scenario_legend`` names them)."""
     sweep = scenario.lidar
     if sweep is None:
-        return []
+        return
     world = sweep.points_world()  # (N, 3)
     step = max(1, len(world) // max_points)
     labels = sweep.labels[::step]
-    colors = lidar_palette()
-    ax.scatter(world[::step, 0], world[::step, 1], c=colors[labels], s=0.6, lw=0, zorder=3)
-    return [Patch(color=colors[c], label="LiDAR " + LidarClass(c).name.lower().replace("_", " "))
-            for c in np.unique(labels)]
+    ax.scatter(world[::step, 0], world[::step, 1], c=lidar_palette()[labels], s=0.6, lw=0,
+               zorder=3)
 
 
 HALO = [path_effects.withStroke(linewidth=2.5, foreground="white")]  # labels over lines
@@ -210,7 +208,8 @@ def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 8))
     draw_map(ax, scenario)
-    lidar_handles = draw_lidar(ax, scenario) if lidar else []
+    if lidar:
+        draw_lidar(ax, scenario)
     draw_signals(ax, scenario, t)
     draw_agents(ax, scenario, t)
     if predictions:
@@ -223,7 +222,7 @@ def draw_scenario(scenario: Scenario, ax=None, *, time_index: int | None = None,
     ax.set_ylabel("y (m)")
     ax.set_title(f"scenario {scenario.scenario_id}, step {t} (t = {t * 0.1:.1f} s)", fontsize=10)
     if legend:
-        scenario_legend(ax, scenario, lidar=bool(lidar_handles), predictions=bool(predictions))
+        scenario_legend(ax, scenario, lidar=lidar, predictions=bool(predictions))
     return ax
 
 
@@ -249,7 +248,7 @@ def scenario_legend(ax, scenario: Scenario, *, lidar: bool = True, predictions: 
         handles.append(Line2D([], [], color="#ff8f00", label="predicted modes"))
     marks = ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(x, 1.0),
                       fontsize=7, title="scene", title_fontsize=8)
-    if not lidar or scenario.lidar is None:
+    if not lidar or scenario.lidar is None or not len(scenario.lidar.labels):
         return
     labels, counts = np.unique(scenario.lidar.labels, return_counts=True)
     order = np.argsort(-counts, kind="stable")                      # commonest first

@@ -25,9 +25,9 @@ from torch import nn
 from mgtr_ref.inputs.agent_polylines import NUM_AGENT_FEATURES
 from mgtr_ref.inputs.config import InputConfig
 from mgtr_ref.inputs.lidar_voxels import NUM_VOXEL_FEATURES
-from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, CLASS_SLICE, FEATURE_SLICE
 from mgtr_ref.inputs.map_polylines import NUM_MAP_FEATURES
 from mgtr_ref.inputs.sample import Batch
+from mgtr_ref.lidar_net.extractor import CENTRE_SLICE, CLASS_SLICE, FEATURE_SLICE
 from mgtr_ref.model.config import EncoderConfig
 from mgtr_ref.model.future_state import FutureStateEnhancement
 from mgtr_ref.model.local_attention import LocalAttentionLayer, knn, neighbour_mask
