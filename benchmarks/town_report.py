@@ -1,12 +1,20 @@
-"""Sample-town speed and realism: simulate towns, time them, and print the statistics.
+"""Sample-town speed, realism and LiDAR dependence: simulate a split, time it, print figures.
 
-    python benchmarks/town_report.py [--towns 4] [--workers 2] [--seed 0]
+    python benchmarks/town_report.py [--scenes 500] [--split test] [--generator town-7]
+                                     [--towns 4] [--workers 2] [--seed 0]
 
-Prints scenes/s of ``mgtr-ref simulate`` (with LiDAR, on ``--workers`` processes), then for
-the same towns (in this process): speed, acceleration, step and heading-error figures per agent
-kind, where pedestrians walk, entries against red lights, and over the scenes: the share of
-pedestrians' future positions on LiDAR-visible walkable ground that the map does not show,
-lane closures, and the LiDAR class histogram.
+Prints scenes/s of ``mgtr-ref simulate`` (with LiDAR, on ``--workers`` processes) for
+``--scenes`` scenes of ``--split``; over those scenes the *LiDAR-dependence figure* per type
+(``town.stats.lidar_dependence``: the share of targets that constant velocity misses at 8 s
+and whose true future follows structure only the LiDAR shows), the share of pedestrians'
+future positions on LiDAR-visible walkable ground that the map does not show, and the LiDAR
+class histogram; then for the first ``--towns`` towns (simulated again in this process):
+speed, acceleration, step and heading-error figures per agent kind, where pedestrians walk,
+entries against red lights and lane changes at works.
+
+Measured on 2026-12-25 (2-core AMD EPYC, seed 0, 500 test scenes), targets that constant
+velocity misses and the LiDAR explains, all / vehicles / pedestrians / cyclists:
+town-6 2.1 % / 2.3 % / 1.8 % / 1.9 %; town-7 9.5 % / 5.7 % / 16.0 % / 2.4 %.
 """
 from __future__ import annotations
 
@@ -14,37 +22,47 @@ import argparse
 import json
 import tempfile
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
 from mgtr_ref.town.network import build_network, load_network, random_town
-from mgtr_ref.town.simulate import SimulationConfig, simulate, town_seeds
-from mgtr_ref.town.stats import (lane_changes, pedestrian_surfaces, red_light_entries,
-                                 scene_effects, traffic_statistics)
+from mgtr_ref.town.simulate import GENERATORS, SimulationConfig, lidar_town, simulate, town_seeds
+from mgtr_ref.town.stats import (lane_changes, lidar_dependence, pedestrian_surfaces,
+                                 red_light_entries, scene_effects, traffic_statistics)
 from mgtr_ref.town.traffic import simulate_traffic
 from mgtr_ref.town.womd_map import network_map
 from mgtr_ref.town.world import build_world
-from dataclasses import replace
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--towns", type=int, default=4)
+    ap.add_argument("--scenes", type=int, default=500)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--generator", choices=GENERATORS, default=SimulationConfig().generator)
+    ap.add_argument("--towns", type=int, default=4, help="towns whose traffic to describe")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    config = SimulationConfig()
+    config = SimulationConfig(generator=args.generator)
     with tempfile.TemporaryDirectory() as tmp:
-        manifest = simulate(tmp, args.towns * config.scenes_per_town, args.seed, "report",
-                            args.workers, config, progress=False)
+        manifest = simulate(tmp, args.scenes, args.seed, args.split, args.workers, config,
+                            progress=False)
         from mgtr_ref.io import iter_scenarios
 
-        scenes = [s for f in sorted(__import__("pathlib").Path(tmp).glob("report.tfrecord*"))
-                  for s in iter_scenarios(f)]
-    print(f"simulate: {manifest['scenes']} scenes in {manifest['seconds']} s = "
+        scenes = [s for f in sorted(__import__("pathlib").Path(tmp).glob(
+            f"{args.split}.tfrecord*")) for s in iter_scenarios(f)]
+    print(f"simulate ({args.generator}, {args.split}, seed {args.seed}): {manifest['scenes']} "
+          f"scenes in {manifest['seconds']} s = "
           f"{manifest['scenes'] / manifest['seconds']:.2f} scenes/s with LiDAR, "
           f"{args.workers} workers")
+    print("LiDAR dependence (constant velocity misses at 8 s and the LiDAR explains the way):")
+    for kind, row in lidar_dependence(scenes).items():
+        reasons = ", ".join(f"{k[7:]} {v}" for k, v in row.items() if k.startswith("reason_"))
+        print(f"  {kind:>10}: {row['targets']:5d} targets, constant velocity misses "
+              f"{row['cv_miss']:.1%}, LiDAR-dependent {row['lidar_dependent']:.1%}"
+              + (f" ({reasons})" if reasons else ""))
     effects = [scene_effects(s) for s in scenes]
     total = sum(e["pedestrian_future_positions"] for e in effects)
     share = sum(e["on_visible_unmapped_walkable"] * e["pedestrian_future_positions"]
@@ -53,17 +71,20 @@ def main() -> None:
           f"{share:.1%} of {total}")
     print("LiDAR points per class:", json.dumps(manifest["lidar_points_per_class"]))
     print("tracks to predict:", manifest["tracks_to_predict_per_type"])
-    for index, seed in enumerate(town_seeds(args.seed, "report", args.towns)):
+    for index, seed in enumerate(town_seeds(args.seed, args.split, args.towns)):
         rng = np.random.default_rng(seed)
         spec = random_town(rng, f"town{index:04d}")
+        demand = replace(config.demand, duration=config.scenes_per_town * 9.1 + 1.0,
+                         seed=int(rng.integers(1 << 30)))
+        if args.generator == "town-7":
+            spec, demand = lidar_town(spec, demand)
         with tempfile.TemporaryDirectory() as tmp:
             path = build_network(spec, tmp)
             net = load_network(path)
-            demand = replace(config.demand, duration=config.scenes_per_town * 9.1 + 1.0,
-                             seed=int(rng.integers(1 << 30)))
             log = simulate_traffic(path, net, demand)
             features, table, _ = network_map(net, rng)
-            world = build_world(net, features, table, log.works, rng)
+            world = build_world(net, features, table, log.works, rng,
+                                parks=args.generator == "town-7")
         print(f"\n{spec.name}: {spec.layout}, {spec.lanes} lane(s), {spec.speed:.1f} m/s, "
               f"bike lanes {spec.bike_lanes}, works {log.works}")
         for kind, row in traffic_statistics(log).items():

@@ -7,6 +7,8 @@ chapters:
   - file: notebooks/00_overview
   - file: notebooks/01_scenes
   - file: notebooks/02_sample_town
+    sections:
+      - file: town_lab
   - file: notebooks/03_polylines
   - file: notebooks/04_multi_granular_map
   - file: notebooks/05_lidar_voxel_pooling

@@ -3,8 +3,9 @@
 A ``TownSpec`` describes one town: its layout (``grid``, ``spider`` (radial) or ``random``
 (irregular)), its size, lanes per direction, speed limit and which junctions get traffic
 lights. ``build_network(spec, directory)`` runs ``netgenerate`` with sidewalks, pedestrian
-crossings, bike lanes and rounded junction corners, and returns the path of the ``.net.xml``
-file; ``load_network`` reads it with ``sumolib`` (internal junction lanes and pedestrian
+crossings, bike lanes and rounded junction corners, adds footpaths across blocks (straight, or
+winding where ``footpath_meander`` > 0: ``footpath_shape``), and returns the path of the
+``.net.xml`` file; ``load_network`` reads it with ``sumolib`` (internal junction lanes and pedestrian
 connections included). ``random_town(rng, name)`` draws varied specs.
 
 Everything is seeded: the same spec gives the same network, byte for byte.
@@ -50,6 +51,7 @@ class TownSpec:
                                   # are all-way stops
     bike_lanes: bool = False      # add bike lanes
     footpaths: int = 3            # pedestrian paths across blocks (parks): not in the map
+    footpath_meander: float = 0.0  # m: how far a footpath winds off the straight line (0: none)
     curved_fraction: float = 0.3  # share of long two-way roads bent into a curve
     seed: int = 0
 
@@ -114,10 +116,26 @@ def _write_curves(shapes: dict, path: Path) -> None:
     path.write_text("<edges>\n" + "\n".join(rows) + "\n</edges>\n")
 
 
-def footpath_edges(net, count: int, rng, shapes: dict | None = None) -> list[tuple[str, str]]:
-    """Pairs of junctions to join by a straight footpath through a block: 60-250 m apart, not
-    joined by a road, and crossing no road on the way (a path through a park or a plaza).
-    ``shapes``: road shapes that replace the network's (curved roads)."""
+def footpath_shape(a: np.ndarray, b: np.ndarray, meander: float, rng) -> np.ndarray:
+    """(N, 2) points of a footpath from ``a`` to ``b``: straight where ``meander`` is 0, else a
+    winding park path, off the straight line by up to ``meander`` m in bends about 25-40 m
+    long (a sine with a seeded wavelength and phase, tapered to 0 at both ends)."""
+    length = float(np.hypot(*(b - a)))
+    if meander <= 0 or length < 1.0:
+        return np.stack([a, b])
+    t = np.linspace(0, 1, max(int(length / 2.5), 2) + 1)
+    wavelength = rng.uniform(25.0, 40.0)
+    phase = rng.uniform(0, 2 * np.pi)
+    normal = np.array([-(b - a)[1], (b - a)[0]]) / length
+    offset = meander * np.sin(2 * np.pi * t * length / wavelength + phase) * np.sin(np.pi * t)
+    return a + t[:, None] * (b - a) + offset[:, None] * normal
+
+
+def footpath_edges(net, count: int, rng, shapes: dict | None = None,
+                   meander: float = 0.0) -> list[tuple[str, str, np.ndarray]]:
+    """Junctions to join by a footpath through a block, with its shape (``footpath_shape``):
+    60-250 m apart, not joined by a road, and crossing no road on the way (a path through a
+    park or a plaza). ``shapes``: road shapes that replace the network's (curved roads)."""
     roads = [e for e in net.getEdges() if e.getFunction() == ""]
     shapes = shapes or {}
     segments = np.array([seg for e in roads for seg in
@@ -126,16 +144,20 @@ def footpath_edges(net, count: int, rng, shapes: dict | None = None) -> list[tup
     nodes = sorted((n for n in net.getNodes() if n.getType() != "dead_end"),
                    key=lambda n: n.getID())
     joined = {frozenset((e.getFromNode().getID(), e.getToNode().getID())) for e in roads}
-    pairs = []
+    pairs, taken = [], set()
     for i in rng.permutation(len(nodes)):  # random first junction, nearest fitting partner
         a = np.array(nodes[i].getCoord()[:2])
         for j in np.argsort([np.hypot(*(np.array(n.getCoord()[:2]) - a)) for n in nodes]):
             b = np.array(nodes[j].getCoord()[:2])
             pair = frozenset((nodes[i].getID(), nodes[j].getID()))
-            if (60 <= np.hypot(*(b - a)) <= 250 and pair not in joined
-                    and pair not in {frozenset(p) for p in pairs}
-                    and not _crosses(a, b, segments)):
-                pairs.append((nodes[i].getID(), nodes[j].getID()))
+            if not (60 <= np.hypot(*(b - a)) <= 250 and pair not in joined
+                    and pair not in taken):
+                continue
+            path = footpath_shape(a, b, meander, rng) if meander > 0 else np.stack([a, b])
+            if not any(_crosses(p, q, segments) for p, q in zip(path[:-1], path[1:],
+                                                                 strict=True)):
+                pairs.append((nodes[i].getID(), nodes[j].getID(), path))
+                taken.add(pair)
                 break
         if len(pairs) >= count:
             break
@@ -143,8 +165,12 @@ def footpath_edges(net, count: int, rng, shapes: dict | None = None) -> list[tup
 
 
 def _write_footpaths(pairs, path: Path) -> None:
-    rows = [f'    <edge id="footpath{k}" from="{a}" to="{b}" numLanes="1" width="2.5" speed="3"'
-            f' allow="pedestrian" spreadType="center"/>' for k, (a, b) in enumerate(pairs)]
+    rows = []
+    for k, (a, b, points) in enumerate(pairs):
+        shape = (f' shape="{" ".join(f"{x:.2f},{y:.2f}" for x, y in points)}"'
+                 if len(points) > 2 else "")
+        rows.append(f'    <edge id="footpath{k}" from="{a}" to="{b}" numLanes="1" width="2.5"'
+                    f' speed="3" allow="pedestrian" spreadType="center"{shape}/>')
     path.write_text("<edges>\n" + "\n".join(rows) + "\n</edges>\n")
 
 
@@ -194,7 +220,7 @@ def build_network(spec: TownSpec, directory) -> Path:
             "--crossings.guess.speed-threshold", "40", "--junctions.corner-detail", "5",
             "--no-turnarounds", "true", "-o", str(out)]
     curves = curved_shapes(net, spec.curved_fraction, rng)
-    pairs = footpath_edges(net, spec.footpaths, rng, curves)
+    pairs = footpath_edges(net, spec.footpaths, rng, curves, spec.footpath_meander)
     extra = []
     if curves:
         extra.append(directory / f"{spec.name}.curves.edg.xml")

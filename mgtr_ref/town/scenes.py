@@ -97,11 +97,18 @@ class MapIndex:
         return [self.features[k] for k in np.unique(self.owner[near])]
 
 
+WORKS_AHEAD = 2.5  # m: an agent whose straight path over 8 s passes this close to works
+
+
 def cut_scenario(log: TrafficLog, index: MapIndex, table: SignalTable, start: int, sdc: int,
                  scenario_id: str, rng, radius: float = 80.0,
-                 map_radius: float = 150.0) -> Scenario:
+                 map_radius: float = 150.0, works_xy: np.ndarray | None = None,
+                 works_bonus: float = 0.0) -> Scenario:
     """One WOMD scenario of the window ``start .. start + 90`` around agent ``sdc``; the map
-    is cropped from the town's ``index``."""
+    is cropped from the town's ``index``. ``works_bonus`` is added to the interest of every
+    moving agent heading into works: its straight path at its current velocity over the 8 s
+    future passes within ``WORKS_AHEAD`` m of a point of ``works_xy`` (Z, 2), so that agents
+    the works make turn, merge or stop are preferred as targets."""
     window = slice(start, start + STEPS)
     states, exists = log.states[:, window], log.valid[:, window]          # (A, 91, .)
     near = np.linalg.norm(states[..., :2] - states[sdc, :, None, :2].transpose(1, 0, 2),
@@ -114,6 +121,14 @@ def cut_scenario(log: TrafficLog, index: MapIndex, table: SignalTable, start: in
     types = log.object_types[keep]
     sdc_index = int(np.flatnonzero(keep == sdc)[0])
     score = interest(states, valid)
+    if works_bonus and works_xy is not None and len(works_xy):
+        from scipy.spatial import cKDTree
+
+        t = np.arange(1, STEPS - CURRENT)[None, :, None] * 0.1             # (1, 80, 1) s
+        straight = states[:, CURRENT, None, :2] + states[:, CURRENT, None, 7:9] * t
+        gap = cKDTree(works_xy).query(straight.reshape(-1, 2))[0].reshape(len(states), -1)
+        ahead = gap.min(1) < WORKS_AHEAD                                  # (A,)
+        score = np.where(ahead & (score > 0), score + works_bonus, score)
     score[sdc_index] = -1.0                                               # the SDC is not a target
     targets = choose_targets(types, score, rng)
     ids = np.array([hash_id(log.agent_ids[k]) for k in keep], np.int32)
@@ -142,10 +157,12 @@ def hash_id(name: str) -> int:
 
 def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rng,
                     count: int, map_radius: float = 150.0,
-                    works_xy: np.ndarray | None = None) -> list[Scenario]:
+                    works_xy: np.ndarray | None = None, works_every: int = 2,
+                    works_bonus: float = 0.0) -> list[Scenario]:
     """Up to ``count`` scenarios from non-overlapping windows, one random SDC each; every
-    other window prefers an SDC within 60 m of a construction zone (``works_xy`` (Z, 2)), so
-    that the works its LiDAR sees appear in the data. As in WOMD, a scenario always has an
+    ``works_every``-th window prefers an SDC within 60 m of a construction zone (``works_xy``
+    (Z, 2)), so that the works its LiDAR sees appear in the data, and ``works_bonus`` prefers
+    the agents near works as targets (``cut_scenario``). As in WOMD, a scenario always has an
     agent to predict: an SDC with none around it gives way to the next candidate, and a
     window where no candidate has one is skipped."""
     scenes, index = [], MapIndex(features)
@@ -156,7 +173,7 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
         if len(options) == 0:
             continue
         preferred = np.zeros(len(options), bool)
-        if works_xy is not None and len(works_xy) and w % 2 == 0:
+        if works_xy is not None and len(works_xy) and w % works_every == 0:
             now = log.states[options, start + CURRENT, :2]                # (n, 2)
             preferred = np.linalg.norm(now[:, None] - works_xy[None], axis=-1).min(1) < 60.0
         first = options[preferred] if preferred.any() else options
@@ -164,7 +181,8 @@ def scenes_from_log(log: TrafficLog, features, table: SignalTable, town: str, rn
         rest = [int(a) for a in rng.permutation(options) if a != sdc]
         for candidate in [sdc, *rest]:                                   # until one has targets
             scene = cut_scenario(log, index, table, start, candidate, f"{town}_{w:03d}", rng,
-                                 map_radius=map_radius)
+                                 map_radius=map_radius, works_xy=works_xy,
+                                 works_bonus=works_bonus)
             if scene.tracks_to_predict:
                 scenes.append(scene)
                 break

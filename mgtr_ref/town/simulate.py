@@ -40,7 +40,7 @@ from mgtr_ref.io.womd_lidar import encode_frames
 from mgtr_ref.scenario import MAP_FEATURE_KINDS, LidarClass, ObjectType, Scenario
 from mgtr_ref.town.cues import cue_boxes, cued_tracks
 from mgtr_ref.town.lidar import LidarSpec, agent_boxes, sense
-from mgtr_ref.town.network import build_network, load_network, random_town
+from mgtr_ref.town.network import TownSpec, build_network, load_network, random_town
 from mgtr_ref.town.scenes import CURRENT, STEPS, scenes_from_log
 from mgtr_ref.town.traffic import DemandSpec, simulate_traffic
 from mgtr_ref.town.womd_map import network_map
@@ -48,6 +48,10 @@ from mgtr_ref.town.world import Boxes, build_world
 from mgtr_ref.utils import exit_with_parent
 
 GENERATOR_VERSION = "town-6"
+# The generators ``SimulationConfig.generator`` chooses from. town-7 is the laboratory for the
+# LiDAR step: the same towns with winding park paths many walkers use, longer works and roads
+# closed to vehicles, all of it in the LiDAR and none of it in the map (``lidar_town``).
+GENERATORS = ("town-6", "town-7")
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,27 @@ class SimulationConfig:
     map_radius: float = 100.0       # m around the self-driving car kept in the map
     scenes_per_shard: int = 64
     lidar_cue: float = 0.0          # share of targets cued in the LiDAR (``town.cues``)
+    generator: str = GENERATOR_VERSION  # one of GENERATORS
+
+    def __post_init__(self) -> None:
+        if self.generator not in GENERATORS:
+            raise ValueError(f"generator must be one of {GENERATORS}, got {self.generator!r}")
+
+
+def lidar_town(spec: TownSpec, demand: DemandSpec) -> tuple[TownSpec, DemandSpec]:
+    """town-7's changes to a town-6 town: 8-16 footpaths that wind up to 3-6 m off their
+    straight line, 75 % of walkers starting on one, 5 construction zones of 40 m and 3-5 roads
+    closed to vehicles. (Its worlds also make the blocks footpaths cross parks, with lamp
+    posts along the paths, and its scenes prefer an SDC near works in every window and
+    targets heading into works: ``town_scenes``.) The changes are drawn from the town's own
+    seed, never from the generator that drew the town, so a town-7 town has its town-6
+    twin's roads, junctions and signals; its paths and traffic differ."""
+    rng = np.random.default_rng([spec.seed, 7])
+    spec = replace(spec, footpaths=int(rng.integers(8, 17)),
+                   footpath_meander=float(rng.uniform(3.0, 6.0)))
+    demand = replace(demand, footpath_walkers=0.75, construction_zones=5, works_length=40.0,
+                     road_closures=int(rng.integers(3, 6)))
+    return spec, demand
 
 
 def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, list[Scenario]]:
@@ -69,18 +94,26 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
         raise ValueError(f"lidar_frames must be 1 or {CURRENT + 1}, got {config.lidar_frames}")
     rng = np.random.default_rng(seed)
     spec = random_town(rng, f"town{index:04d}")
+    duration = config.scenes_per_town * STEPS * 0.1 + 1.0
+    demand = replace(config.demand, duration=duration, seed=int(rng.integers(1 << 30)))
+    if config.generator == "town-7":
+        spec, demand = lidar_town(spec, demand)
     with tempfile.TemporaryDirectory() as tmp:
         path = build_network(spec, tmp)
         net = load_network(path)
-        duration = config.scenes_per_town * STEPS * 0.1 + 1.0
-        demand = replace(config.demand, duration=duration, seed=int(rng.integers(1 << 30)))
         log = simulate_traffic(path, net, demand)
         features, table, _ = network_map(net, rng)
-        world = build_world(net, features, table, log.works, rng)
-        works_xy = np.array([_lane_point(net.getLane(lane), (a + b) / 2)
-                             for lane, a, b in log.works]).reshape(-1, 2)
+        lab = config.generator == "town-7"
+        world = build_world(net, features, table, log.works, rng, parks=lab)
+        if lab:                            # every 2.5 m of every works stretch
+            works_xy = np.array([_lane_point(net.getLane(lane), s) for lane, a, b in log.works
+                                 for s in np.arange(a, b + 1e-6, 2.5)]).reshape(-1, 2)
+        else:                              # the middle of each
+            works_xy = np.array([_lane_point(net.getLane(lane), (a + b) / 2)
+                                 for lane, a, b in log.works]).reshape(-1, 2)
     scenes = scenes_from_log(log, features, table, spec.name, rng, config.scenes_per_town,
-                             map_radius=config.map_radius, works_xy=works_xy)
+                             map_radius=config.map_radius, works_xy=works_xy,
+                             works_every=1 if lab else 2, works_bonus=1.0 if lab else 0.0)
     cued = {}
     for scene in scenes:  # the current step's sweep, then (if asked) the earlier steps'
         tracks = cued_tracks(scene, config.lidar_cue)
@@ -319,7 +352,7 @@ def _simulate_into(out: Path, scenes: int, seed: int, split: str, workers: int,
                            f"{skipped[0]['error'] if skipped else 'none'}); no manifest "
                            f"written in {out}")
     manifest = {"split": split, "scenes": shards.written, "seed": seed,
-                "generator_version": GENERATOR_VERSION, "files": shards.names, "towns": towns,
+                "generator_version": config.generator, "files": shards.names, "towns": towns,
                 "skipped_towns": skipped,
                 "seconds": round(time.perf_counter() - start, 1),
                 "config": asdict(config), **shards.counts}
@@ -390,6 +423,9 @@ def add_command(sub) -> None:
     p.add_argument("--lidar-cue", type=share, default=0.0, metavar="P",
                    help="the LiDAR step's positive control: posts only the LiDAR sees along "
                    "the true futures of this share of the targets (0-1; default 0: none)")
+    p.add_argument("--generator", choices=GENERATORS, default=GENERATOR_VERSION,
+                   help="town generator: town-6 (default) or town-7, the LiDAR laboratory "
+                        "(winding park paths many walkers use, longer works, closed roads)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(run=_run)
 
@@ -398,7 +434,8 @@ def _run(args) -> None:
     splits = LAPTOP_SPLITS if args.preset == "laptop" else {args.split: args.scenes}
     for split, count in splits.items():
         config = SimulationConfig(scenes_per_town=args.scenes_per_town,
-                                  lidar_frames=args.lidar_frames, lidar_cue=args.lidar_cue)
+                                  lidar_frames=args.lidar_frames, lidar_cue=args.lidar_cue,
+                                  generator=args.generator)
         manifest = simulate(args.out, count, args.seed, split, args.workers, config)
         print(f"{split}: {manifest['scenes']} scenes from {len(manifest['towns'])} towns in "
               f"{manifest['seconds']} s -> {args.out}")

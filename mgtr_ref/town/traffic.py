@@ -6,7 +6,10 @@ among the roads (or sidewalks) its class may use, and SUMO's router finds its ro
 cars wait at the kerb for the whole run. A *construction zone* blocks a 25 m stretch of one lane
 of a multi-lane road (SUMO sees a standing vehicle there, which nobody records or sees), so
 that traffic slows and merges around it; the map still shows the lane, and the world puts cones
-and barriers on the stretch.
+and barriers on the stretch. A *road closure* (``DemandSpec.road_closures``) closes a whole
+road to vehicles, both ways: routes avoid it, so traffic that meets it turns away, while the map
+still shows its lanes and the world cones them off. A share of the walkers
+(``DemandSpec.footpath_walkers``) start along a footpath, which the map does not draw.
 
 The result is a ``TrafficLog``: every agent's state at every step in the world frame (box
 centre, size, heading counter-clockwise from +x, velocity), and every traffic light's state
@@ -50,6 +53,9 @@ class DemandSpec:
     walkers_per_minute: float = 30.0
     parked_cars: int = 10
     construction_zones: int = 3
+    works_length: float = 25.0       # m of lane each construction zone blocks
+    road_closures: int = 0           # roads closed to all vehicles (the map still shows them)
+    footpath_walkers: float = 0.0    # share of walkers who start on a footpath (not in the map)
     seed: int = 0
 
 
@@ -105,24 +111,32 @@ def _route(ls, edges: list[str], kind: str, rng) -> list[str]:
     return []
 
 
-def _schedule(ls, net, demand: DemandSpec, rng) -> None:
-    """Add every moving agent with its depart time (Poisson arrivals per kind)."""
+def _schedule(ls, net, demand: DemandSpec, rng, closed: frozenset = frozenset()) -> None:
+    """Add every moving agent with its depart time (Poisson arrivals per kind); a share
+    ``demand.footpath_walkers`` of the walkers start somewhere along a footpath. Roads in
+    ``closed`` are nobody's origin or destination."""
+    footpaths = sorted(e.getID() for e in net.getEdges() if e.getID().startswith("footpath"))
     total = demand.warmup + demand.duration
     rates = {"car": demand.cars_per_minute, "truck": demand.trucks_per_minute,
              "bus": demand.buses_per_minute, "bike": demand.bikes_per_minute,
              "walker": demand.walkers_per_minute}
     for kind, rate in rates.items():
-        edges = _edges_for(net, AGENT_KINDS[kind][0])
+        edges = [e for e in _edges_for(net, AGENT_KINDS[kind][0]) if e not in closed]
         if len(edges) < 2:
             continue
         departs = np.sort(rng.uniform(0, total, rng.poisson(rate * total / 60)))
         for i, depart in enumerate(departs):  # one agent each
-            route = _route(ls, edges, kind, rng)
+            start = 0.0
+            if kind == "walker" and footpaths and demand.footpath_walkers > 0 \
+                    and rng.random() < demand.footpath_walkers:
+                route, start = _footpath_route(ls, net, footpaths, edges, rng)
+            else:
+                route = _route(ls, edges, kind, rng)
             if not route:
                 continue
             agent = f"{kind}{i}"
             if kind == "walker":
-                ls.person.add(agent, route[0], 0.0, depart=float(depart), typeID=kind)
+                ls.person.add(agent, route[0], start, depart=float(depart), typeID=kind)
                 ls.person.appendWalkingStage(agent, route, -1)
             else:
                 ls.route.add(f"r_{agent}", route)
@@ -130,9 +144,23 @@ def _schedule(ls, net, demand: DemandSpec, rng) -> None:
                                departLane="best", departSpeed="max")
 
 
-def _parked_cars(ls, net, count: int, rng) -> list[str]:
-    """Cars parked at the kerb of random roads for the whole run."""
-    edges = [net.getEdge(e) for e in _edges_for(net, "passenger")]
+def _footpath_route(ls, net, footpaths: list[str], edges: list[str], rng):
+    """(route, start position) of a walker who starts at a random point of a random footpath
+    and walks to a random destination (empty route if none was found)."""
+    path = footpaths[int(rng.integers(len(footpaths)))]
+    start = float(rng.uniform(0.1, 0.9) * net.getEdge(path).getLength())
+    for _ in range(8):
+        goal = edges[int(rng.integers(len(edges)))]
+        stages = ls.simulation.findIntermodalRoute(path, goal, vType="walker")
+        route = [e for stage in stages for e in stage.edges]
+        if len(route) >= 2 and route[0] == path:
+            return route, start
+    return [], 0.0
+
+
+def _parked_cars(ls, net, count: int, rng, closed: frozenset = frozenset()) -> list[str]:
+    """Cars parked at the kerb of random roads (not ``closed`` ones) for the whole run."""
+    edges = [net.getEdge(e) for e in _edges_for(net, "passenger") if e not in closed]
     parked = []
     for i in range(count):
         edge = edges[int(rng.integers(len(edges)))]
@@ -150,17 +178,46 @@ def _parked_cars(ls, net, count: int, rng) -> list[str]:
     return parked
 
 
-WORKS_LENGTH = 25.0  # m of lane blocked by a construction zone
+WORKS_LENGTH = 25.0  # m of lane blocked by a construction zone (``DemandSpec.works_length``)
+CLOSED_TO = ["passenger", "truck", "bus", "bicycle", "delivery", "emergency", "taxi",
+             "motorcycle", "moped", "evehicle", "coach", "trailer"]   # SUMO vClasses
 
 
-def _works_zones(ls, net, count: int, rng) -> list[tuple[str, float, float]]:
-    """Construction zones: a standing, unrecorded 25 m 'vehicle' on one car lane of a
-    multi-lane road; returns (lane id, start, end) of each blocked stretch."""
+def _road_closures(ls, net, count: int, rng,
+                   busy: frozenset = frozenset()) -> list[tuple[str, float, float]]:
+    """Roads closed to every vehicle for the whole run, both directions, sidewalks open: a
+    road works site the map still shows as open lanes. Routes avoid them, so traffic that
+    meets one turns away. Returns (lane id, 0, lane length) for every closed vehicle lane."""
+    if count <= 0:
+        return []
+    edges = [net.getEdge(e) for e in _edges_for(net, "passenger")]
+    candidates = []
+    for edge in edges:  # two-way roads of 50 m or more, each pair once
+        back = [r for r in edge.getToNode().getOutgoing() if r.getToNode() == edge.getFromNode()
+                and r.getFunction() == ""]
+        if (back and edge.getID() < back[0].getID() and edge.getLength() >= 50
+                and not {edge.getID(), back[0].getID()} & busy):
+            candidates.append((edge, back[0]))
+    closed = []
+    for k in rng.permutation(len(candidates))[:count]:
+        for edge in candidates[k]:
+            for lane in edge.getLanes():
+                if lane.allows("passenger") or lane.allows("bicycle"):
+                    ls.lane.setDisallowed(lane.getID(), CLOSED_TO)
+                    closed.append((lane.getID(), 0.0, float(lane.getLength())))
+    return closed
+
+
+def _works_zones(ls, net, count: int, rng, length: float = WORKS_LENGTH,
+                 closed: frozenset = frozenset()) -> list[tuple[str, float, float]]:
+    """Construction zones: a standing, unrecorded ``length`` m 'vehicle' on one car lane of a
+    multi-lane road (not a ``closed`` one); returns (lane id, start, end) of each blocked
+    stretch."""
     candidates = [e for e in (net.getEdge(i) for i in _edges_for(net, "passenger"))
                   if sum(lane.allows("passenger") for lane in e.getLanes()) >= 2
-                  and e.getLength() >= 80]
+                  and e.getLength() >= max(80, 2.5 * length) and e.getID() not in closed]
     ls.vehicletype.copy("DEFAULT_VEHTYPE", "works")
-    ls.vehicletype.setLength("works", WORKS_LENGTH)
+    ls.vehicletype.setLength("works", length)
     zones = []
     for i, k in enumerate(rng.permutation(len(candidates))[:count]):
         edge = candidates[k]
@@ -172,7 +229,7 @@ def _works_zones(ls, net, count: int, rng) -> list[tuple[str, float, float]]:
                        departLane=str(lane.getIndex()), departPos=str(end), departSpeed="0")
         ls.vehicle.setStop(f"works{i}", edge.getID(), pos=end, laneIndex=lane.getIndex(),
                            duration=1e6)
-        zones.append((lane.getID(), end - WORKS_LENGTH, end))
+        zones.append((lane.getID(), end - length, end))
     return zones
 
 
@@ -266,9 +323,13 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
               "--ignore-route-errors", "true", "--lanechange.duration", "3"])
     try:
         _add_types(ls)
-        works = _works_zones(ls, net, demand.construction_zones, rng)
-        parked = _parked_cars(ls, net, demand.parked_cars, rng)
-        _schedule(ls, net, demand, rng)
+        works = _works_zones(ls, net, demand.construction_zones, rng, demand.works_length)
+        closures = _road_closures(ls, net, demand.road_closures, rng,
+                                  frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in works))
+        closed = frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in closures)
+        parked = _parked_cars(ls, net, demand.parked_cars, rng, closed)
+        _schedule(ls, net, demand, rng, closed)
+        works = works + closures
         warm, steps = round(demand.warmup / STEP), round(demand.duration / STEP)
         rows, sizes = [], {}
         lights = sorted(ls.trafficlight.getIDList())

@@ -9,7 +9,9 @@ zones"):
   kerbs are raised by 0.15 m);
 * **static boxes**: buildings in the blocks between roads, trees (trunk and crown), hedges
   along some sidewalks, poles with signs at junction corners, traffic lights at signalised
-  stop lines, and cones and barriers on every construction zone's blocked stretch.
+  stop lines, and cones and barriers on every construction zone's blocked stretch; with
+  ``parks``, the blocks footpaths cross are parks: no buildings near the paths, lamp posts
+  along them.
 
 Agents are added per scene (``lidar``). Everything is seeded.
 
@@ -156,14 +158,23 @@ def _box(x, y, z, length, width, height, heading, label) -> list:
     return [x, y, z, length, width, height, heading, label]
 
 
-def _buildings(origin, ground, rng) -> list:
-    """Buildings in the blocks: boxes at least 4 m from any road, sidewalk or path."""
+PARK_CLEAR = 25.0   # m: parks (``parks=True``) keep buildings this far from their footpaths
+LAMP_SPACING = 8.0   # m between the lamp posts that light a park's footpath
+
+
+def _buildings(origin, ground, rng, parks: bool = False) -> list:
+    """Buildings in the blocks: boxes at least 4 m from any road, sidewalk or path (and, with
+    ``parks``, ``PARK_CLEAR`` m from any footpath: the blocks footpaths cross are parks)."""
     from scipy.ndimage import distance_transform_edt
 
     k = 5                                                                 # 1 m coarse cells
     h, w = (ground.shape[0] // k) * k, (ground.shape[1] // k) * k
     used = (ground[:h, :w] != LidarClass.OTHER_GROUND).reshape(h // k, k, w // k, k).any((1, 3))
     free = distance_transform_edt(~used) * CELL * k                       # m to non-verge
+    if parks:
+        path = (ground[:h, :w] == LidarClass.WALKABLE).reshape(h // k, k, w // k, k).any((1, 3))
+        if path.any():
+            free[distance_transform_edt(~path) * CELL * k < PARK_CLEAR] = 0.0
     rows, cols = np.nonzero(free > 9.0)
     out, taken = [], np.zeros((0, 2))
     for i in rng.permutation(len(rows))[:3000]:  # candidate sites, greedy without overlap
@@ -175,6 +186,25 @@ def _buildings(origin, ground, rng) -> list:
         out.append(_box(origin[0] + centre[0], origin[1] + centre[1], 0.0, size[0], size[1],
                         rng.uniform(5, 25), 0.0, LidarClass.BUILDING))
         taken = np.vstack([taken, centre])
+    return out
+
+
+def _lamps(net) -> list:
+    """Lamp posts (class POLE, 4 m) every ``LAMP_SPACING`` m along each footpath, on
+    alternate sides 1.6 m from its centre line."""
+    out = []
+    for edge in net.getEdges():
+        if not edge.getID().startswith("footpath"):
+            continue
+        shape = np.asarray(edge.getLanes()[0].getShape())[:, :2]
+        arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(shape, axis=0), axis=1))]
+        for i, s in enumerate(np.arange(LAMP_SPACING / 2, arc[-1], LAMP_SPACING)):
+            k = min(int(np.searchsorted(arc, s, side="right")) - 1, len(shape) - 2)
+            d = shape[k + 1] - shape[k]
+            normal = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
+            p = np.array([np.interp(s, arc, shape[:, 0]), np.interp(s, arc, shape[:, 1])])
+            p = p + normal * 1.6 * (1 if i % 2 else -1)
+            out.append(_box(p[0], p[1], 0.0, 0.15, 0.15, 4.0, 0.0, LidarClass.POLE))
     return out
 
 
@@ -241,12 +271,13 @@ def _street_furniture(features, signals) -> list:
     return out
 
 
-def build_world(net, features, signals, works, rng) -> World:
+def build_world(net, features, signals, works, rng, parks: bool = False) -> World:
     """The town's ground raster and static boxes (module docstring); ``works``: the
-    (lane id, start, end) stretches of ``TrafficLog.works``."""
+    (lane id, start, end) stretches of ``TrafficLog.works``. ``parks``: the blocks footpaths
+    cross are parks, without buildings near the paths and with lamp posts along them."""
     origin, ground = ground_raster(net, features)
-    rows = (_buildings(origin, ground, rng) + _roadside(net, ground, origin, rng, works)
-            + _street_furniture(features, signals))
+    rows = (_buildings(origin, ground, rng, parks) + _roadside(net, ground, origin, rng, works)
+            + _street_furniture(features, signals) + (_lamps(net) if parks else []))
     params = np.array([r[:7] for r in rows], np.float64).reshape(-1, 7)
     labels = np.array([r[7] for r in rows], np.uint8)
     return World(origin=origin, ground=ground, boxes=Boxes(params, labels))
