@@ -212,6 +212,34 @@ share = sum(e["on_visible_unmapped_walkable"] * e["pedestrian_future_positions"]
 print(f"{share:.1%} of {total} future pedestrian positions")
 
 # %% [markdown]
+# Walking on such ground does not yet make a future depend on the LiDAR: a walker who keeps
+# going straight is predicted as well by constant velocity. The figure that says how much a
+# town gives the LiDAR step to explain counts the targets for which both hold
+# (`mgtr_ref.town.stats.lidar_dependence`):
+# * constant velocity misses at 8 s, by Waymo's miss box (3.0 m sideways, 6.0 m along,
+#   halved below 1.4 m/s);
+# * and the true future follows structure only the LiDAR shows: off the map on ground or
+#   beside trees and posts the sweep shows (`off_map`), or past cones the map still draws as
+#   an open lane (`obstacle`).
+
+# %%
+from mgtr_ref.town.stats import lidar_dependence
+
+for kind, row in lidar_dependence(scenes).items():
+    print(f"{kind:>10}: {row['targets']:3d} targets, constant velocity misses "
+          f"{row['cv_miss']:.0%}, LiDAR-dependent {row['lidar_dependent']:.0%}")
+
+# %% [markdown]
+# The sample scenes come from the default generator, `town-6`. On its 500-scene test split
+# (seed 0) 2.1 % of targets depend on the LiDAR, which is too few for any affordable
+# protocol to see a LiDAR step of the paper's size. `mgtr-ref simulate --generator town-7`
+# is the laboratory for the LiDAR step. It adds winding park paths that most walkers use,
+# longer works and roads closed to vehicles, all absent from the map. On its split 9.5 % of
+# targets depend on the LiDAR (pedestrians 16.0 %, vehicles 5.7 %). The
+# [laboratory chapter](../book/town_lab.md) gives the definitions, the figures and what the
+# town still lacks. A designed town's effect sizes are its own, not WOMD's.
+
+# %% [markdown]
 # ## 6. The positive control: a cue only the LiDAR sees
 # Whether the LiDAR step helps can only be judged if the pipeline is shown to carry LiDAR
 # information to the predictions where it is known to matter. `mgtr-ref simulate --lidar-cue P`
@@ -263,3 +291,7 @@ print(f"{len(posts)} posts, {seen} more {CUE_CLASS.name.lower()} points in the s
 #    The walkable-ground share hardly moves: what in the way walkers are routed decides it,
 #    and which setting would you change to move it?
 # 3. Find the closed lane of section 2 on the map: what does a model see there without LiDAR?
+# 4. Simulate 16 scenes with `--generator town-7` and compute `lidar_dependence` on them.
+#    Which reason (`off_map`, `obstacle`) do the pedestrians get, and which the vehicles? Why
+#    can a walker 50 m from the sensor count only through the lamp posts and trees beside its
+#    path, not through the ground it walks on?
