@@ -5,8 +5,8 @@ A ``TownSpec`` describes one town: its layout (``grid``, ``spider`` (radial) or 
 lights. ``build_network(spec, directory)`` runs ``netgenerate`` with sidewalks, pedestrian
 crossings, bike lanes and rounded junction corners, adds footpaths across blocks (straight, or
 winding where ``footpath_meander`` > 0: ``footpath_shape``), and returns the path of the
-``.net.xml`` file; ``load_network`` reads it with ``sumolib`` (internal junction lanes and pedestrian
-connections included). ``random_town(rng, name)`` draws varied specs.
+``.net.xml`` file; ``load_network`` reads it with ``sumolib`` (internal junction lanes and
+pedestrian connections included). ``random_town(rng, name)`` draws varied specs.
 
 Everything is seeded: the same spec gives the same network, byte for byte.
 
