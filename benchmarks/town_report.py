@@ -14,7 +14,7 @@ entries against red lights and lane changes at works.
 
 Measured on 2026-12-25 (2-core AMD EPYC, seed 0, 500 test scenes), targets that constant
 velocity misses and the LiDAR explains, all / vehicles / pedestrians / cyclists:
-town-6 2.1 % / 2.3 % / 1.8 % / 1.9 %; town-7 9.5 % / 5.7 % / 16.0 % / 2.4 %.
+town-6 2.1 % / 2.3 % / 1.8 % / 1.9 %; town-7 13.9 % / 12.8 % / 17.8 % / 8.0 %.
 """
 from __future__ import annotations
 

@@ -234,8 +234,9 @@ for kind, row in lidar_dependence(scenes).items():
 # (seed 0) 2.1 % of targets depend on the LiDAR, which is too few for any affordable
 # protocol to see a LiDAR step of the paper's size. `mgtr-ref simulate --generator town-7`
 # is the laboratory for the LiDAR step. It adds winding park paths that most walkers use,
-# longer works and roads closed to vehicles, all absent from the map. On its split 9.5 % of
-# targets depend on the LiDAR (pedestrians 16.0 %, vehicles 5.7 %). The
+# longer works, kerb-side works that traffic slows for and roads closed to vehicles, all absent
+# from the map. On its split 13.9 % of targets depend on the LiDAR (pedestrians 17.8 %,
+# vehicles 12.8 %). The
 # [laboratory chapter](../book/town_lab.md) gives the definitions, the figures and what the
 # town still lacks. A designed town's effect sizes are its own, not WOMD's.
 

@@ -139,7 +139,8 @@ def lab_town(tmp_path_factory):
     path = build_network(spec, tmp_path_factory.mktemp("lab"))
     net = load_network(path)
     demand = DemandSpec(duration=40.0, warmup=30.0, cars_per_minute=40, walkers_per_minute=40,
-                        construction_zones=1, road_closures=2, footpath_walkers=0.8, seed=2)
+                        construction_zones=1, road_closures=2, footpath_walkers=0.8,
+                        slow_zones=3, seed=2)
     return net, simulate_traffic(path, net, demand)
 
 
@@ -164,6 +165,37 @@ def test_closed_roads_see_no_vehicle_but_keep_their_sidewalks_and_map(lab_town):
     for shape in shapes:                                      # the map still shows the lane
         d = np.linalg.norm(lanes[None] - shape[:, None], axis=-1).min(1)
         assert np.median(d) < 1.0, d
+
+
+def test_traffic_slows_past_kerb_side_works_whose_cones_narrow_the_lane(lab_town):
+    from mgtr_ref.town.traffic import SLOW_SPEED
+    from mgtr_ref.town.world import _kerb_works
+
+    net, log = lab_town
+    assert len(log.slow_zones) == 3
+    vehicle = np.array([k in ("car", "truck", "bus") for k in log.kinds])
+    s, v = log.states[vehicle], log.valid[vehicle]
+    speed = np.hypot(s[..., 7], s[..., 8])
+    passed, seen = 0, []
+    for lane_id, start, end in log.slow_zones:
+        lane = net.getLane(lane_id)
+        shape = np.asarray(lane.getShape())[:, :2]
+        arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(shape, axis=0), axis=1))]
+        at = np.linspace(start + 5, end, 10)
+        stretch = np.stack([np.interp(at, arc, shape[:, 0]), np.interp(at, arc, shape[:, 1])], 1)
+        inside = v & (np.linalg.norm(s[..., None, :2] - stretch, axis=-1).min(-1) < 0.8)
+        passed += inside.any(1).sum()
+        seen.append(speed[inside])
+        cones = np.array([b[:2] for b in _kerb_works(lane, start, end)])
+        fine = np.arange(0, arc[-1], 0.1)
+        centre = np.stack([np.interp(fine, arc, shape[:, 0]), np.interp(fine, arc, shape[:, 1])], 1)
+        gap = np.linalg.norm(cones[:, None] - centre[None], axis=-1).min(1)  # off the centre
+        assert ((gap > 0.8) & (gap < lane.getWidth() / 2)).all()      # inside the lane, right
+    assert passed > 0
+    seen = np.concatenate(seen)        # slowed to pass; one that enters the lane close to the
+    assert np.median(seen) <= SLOW_SPEED + 0.2 and np.percentile(seen, 95) < SLOW_SPEED + 2.0
+    both = v[:, 1:] & v[:, :-1]        # zone brakes as hard as SUMO lets it, and passes faster
+    assert (np.abs(np.diff(speed, axis=1))[both] / 0.1).max() < 4.6  # SUMO's braking limits
 
 
 def test_footpath_walkers_start_on_winding_paths_the_map_does_not_draw(lab_town):

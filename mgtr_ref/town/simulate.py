@@ -74,17 +74,17 @@ class SimulationConfig:
 
 def lidar_town(spec: TownSpec, demand: DemandSpec) -> tuple[TownSpec, DemandSpec]:
     """town-7's changes to a town-6 town: 8-16 footpaths that wind up to 3-6 m off their
-    straight line, 75 % of walkers starting on one, 5 construction zones of 40 m and 3-5 roads
-    closed to vehicles. (Its worlds also make the blocks footpaths cross parks, with lamp
-    posts along the paths, and its scenes prefer an SDC near works in every window and
-    targets heading into works: ``town_scenes``.) The changes are drawn from the town's own
-    seed, never from the generator that drew the town, so a town-7 town has its town-6
-    twin's roads, junctions and signals; its paths and traffic differ."""
+    straight line, 75 % of walkers starting on one, 5 construction zones of 40 m, 12-20
+    kerb-side slow zones and 3-5 roads closed to vehicles. (Its worlds also make the blocks
+    footpaths cross parks, with lamp posts along the paths, and its scenes prefer an SDC near
+    works in every window and targets heading into works: ``town_scenes``.) The changes are
+    drawn from the town's own seed, never from the generator that drew the town, so a town-7
+    town has its town-6 twin's roads, junctions and signals; its paths and traffic differ."""
     rng = np.random.default_rng([spec.seed, 7])
     spec = replace(spec, footpaths=int(rng.integers(8, 17)),
                    footpath_meander=float(rng.uniform(3.0, 6.0)))
     demand = replace(demand, footpath_walkers=0.75, construction_zones=5, works_length=40.0,
-                     road_closures=int(rng.integers(3, 6)))
+                     road_closures=int(rng.integers(3, 6)), slow_zones=int(rng.integers(12, 21)))
     return spec, demand
 
 
@@ -104,9 +104,11 @@ def town_scenes(index: int, seed: int, config: SimulationConfig) -> tuple[dict, 
         log = simulate_traffic(path, net, demand)
         features, table, _ = network_map(net, rng)
         lab = config.generator == "town-7"
-        world = build_world(net, features, table, log.works, rng, parks=lab)
+        world = build_world(net, features, table, log.works, rng, parks=lab,
+                            slow_zones=log.slow_zones)
         if lab:                            # every 2.5 m of every works stretch
-            works_xy = np.array([_lane_point(net.getLane(lane), s) for lane, a, b in log.works
+            works_xy = np.array([_lane_point(net.getLane(lane), s)
+                                 for lane, a, b in log.works + log.slow_zones
                                  for s in np.arange(a, b + 1e-6, 2.5)]).reshape(-1, 2)
         else:                              # the middle of each
             works_xy = np.array([_lane_point(net.getLane(lane), (a + b) / 2)

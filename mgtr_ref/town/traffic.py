@@ -9,7 +9,9 @@ that traffic slows and merges around it; the map still shows the lane, and the w
 and barriers on the stretch. A *road closure* (``DemandSpec.road_closures``) closes a whole
 road to vehicles, both ways: routes avoid it, so traffic that meets it turns away, while the map
 still shows its lanes and the world cones them off. A share of the walkers
-(``DemandSpec.footpath_walkers``) start along a footpath, which the map does not draw.
+(``DemandSpec.footpath_walkers``) start along a footpath, which the map does not draw. A
+*slow zone* (``DemandSpec.slow_zones``) is 30 m of kerb-side works on a lane: traffic brakes
+for it and passes at 4 m/s, held to a braking curve through TraCI each step.
 
 The result is a ``TrafficLog``: every agent's state at every step in the world frame (box
 centre, size, heading counter-clockwise from +x, velocity), and every traffic light's state
@@ -56,6 +58,7 @@ class DemandSpec:
     works_length: float = 25.0       # m of lane each construction zone blocks
     road_closures: int = 0           # roads closed to all vehicles (the map still shows them)
     footpath_walkers: float = 0.0    # share of walkers who start on a footpath (not in the map)
+    slow_zones: int = 0              # kerb-side works on a lane that traffic slows to pass
     seed: int = 0
 
 
@@ -73,6 +76,7 @@ class TrafficLog:
     closed_lanes: list[str] = field(default_factory=list)        # SUMO lane ids under works
     works: list[tuple[str, float, float]] = field(default_factory=list)  # (lane, start, end) m
     parked: list[str] = field(default_factory=list)              # ids of parked cars
+    slow_zones: list[tuple[str, float, float]] = field(default_factory=list)  # (lane, a, b) m
     roads: list[str] = field(default_factory=list)               # SUMO edge ids (R,)
     road_index: np.ndarray | None = None  # (A, S) int32 index into roads, -1 off-road/invalid
     lane_index: np.ndarray | None = None  # (A, S) int32 SUMO lane index (0 = rightmost), -1
@@ -233,6 +237,49 @@ def _works_zones(ls, net, count: int, rng, length: float = WORKS_LENGTH,
     return zones
 
 
+SLOW_LENGTH = 30.0   # m of kerb-side works in a slow zone
+SLOW_SPEED = 4.0     # m/s past them
+SLOW_BRAKE = 2.0     # m/s², the braking that brings traffic down to SLOW_SPEED at the zone
+
+
+def _slow_zones(ls, net, count: int, rng,
+                busy: frozenset = frozenset()) -> list[tuple[str, float, float]]:
+    """Kerb-side works on the rightmost car lane of ``count`` roads of 80 m or more (not
+    ``busy`` ones): ``SLOW_LENGTH`` m that narrow the lane, so that traffic slows to
+    ``SLOW_SPEED`` to pass them (``_hold_slow_zones``). Returns (lane id, start, end)."""
+    if count <= 0:
+        return []
+    candidates = [e for e in (net.getEdge(i) for i in _edges_for(net, "passenger"))
+                  if e.getLength() >= 80 and e.getID() not in busy]
+    zones = []
+    for k in rng.permutation(len(candidates))[:count]:
+        edge = candidates[k]
+        lane = next(lane for lane in edge.getLanes() if lane.allows("passenger"))
+        end = float(rng.uniform(0.55, 0.85) * edge.getLength())
+        zones.append((lane.getID(), end - SLOW_LENGTH, end))
+    return zones
+
+
+def _hold_slow_zones(ls, zones, held: set) -> None:
+    """Cap the speed of every vehicle approaching or passing a slow zone by a braking curve
+    (``SLOW_BRAKE`` down to ``SLOW_SPEED`` at the zone's start); release those past it."""
+    now = set()
+    for lane, start, end in zones:
+        for vehicle in ls.lane.getLastStepVehicleIDs(lane):
+            position = ls.vehicle.getLanePosition(vehicle)
+            if position > end:
+                continue
+            cap = float(np.sqrt(SLOW_SPEED ** 2 + 2 * SLOW_BRAKE * max(start - position, 0.0)))
+            if cap < ls.vehicle.getSpeed(vehicle) + 1.0 or vehicle in held:
+                ls.vehicle.setSpeed(vehicle, cap)
+                now.add(vehicle)
+    for vehicle in held - now:  # past the zone (or gone): free again
+        if vehicle in ls.vehicle.getIDList():
+            ls.vehicle.setSpeed(vehicle, -1)
+    held.clear()
+    held.update(now)
+
+
 def box_states(raw: np.ndarray, size) -> np.ndarray:
     """(S, 5) SUMO front-bumper x, y, z, compass angle (deg), speed -> (S, 9) our states."""
     heading = np.deg2rad(90.0 - raw[:, 3])
@@ -327,9 +374,12 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
         closures = _road_closures(ls, net, demand.road_closures, rng,
                                   frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in works))
         closed = frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in closures)
+        slow = _slow_zones(ls, net, demand.slow_zones, rng,
+                           closed | {lane.rsplit("_", 1)[0] for lane, _, _ in works})
         parked = _parked_cars(ls, net, demand.parked_cars, rng, closed)
         _schedule(ls, net, demand, rng, closed)
         works = works + closures
+        held: set = set()
         warm, steps = round(demand.warmup / STEP), round(demand.duration / STEP)
         rows, sizes = [], {}
         lights = sorted(ls.trafficlight.getIDList())
@@ -337,10 +387,14 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
         for step in range(warm + steps):  # 10 Hz
             ls.simulationStep()
             _subscribe_departed(ls)
+            if slow:
+                _hold_slow_zones(ls, slow, held)
             if step >= warm:
                 _record_step(ls, rows, step - warm, sizes)
                 for t in lights:
                     signals[t].append(ls.trafficlight.getRedYellowGreenState(t))
     finally:
         ls.close()
-    return _to_log(rows, sizes, steps, signals, works, parked)
+    log = _to_log(rows, sizes, steps, signals, works, parked)
+    log.slow_zones = slow
+    return log

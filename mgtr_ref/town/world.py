@@ -256,6 +256,25 @@ def _works(lane, start: float, end: float) -> list:
     return out
 
 
+def _kerb_works(lane, start: float, end: float) -> list:
+    """Kerb-side works (a slow zone): cones every 2.5 m along the right part of a lane,
+    0.4 m inside its right edge, and a barrier 1 m wide across that part at both ends."""
+    line = np.c_[np.asarray(lane.getShape())[:, :2], np.zeros(len(lane.getShape()))]
+    side = offset_polyline(line, -(lane.getWidth() / 2 - 0.4))[:, :2]
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(side, axis=0), axis=1))]
+    scale = arc[-1] / max(float(lane.getLength()), 1e-9)                  # offset line's arc
+    out = []
+    for s in np.arange(max(start, 0.0), end, 2.5) * scale:
+        x, y = np.interp(s, arc, side[:, 0]), np.interp(s, arc, side[:, 1])
+        out.append(_box(x, y, 0.0, 0.4, 0.4, 0.7, 0.0, LidarClass.CONSTRUCTION_CONE))
+    d = side[-1] - side[0]
+    heading = float(np.arctan2(d[1], d[0]))
+    for s in (max(start, 0.0) * scale, end * scale):
+        x, y = np.interp(s, arc, side[:, 0]), np.interp(s, arc, side[:, 1])
+        out.append(_box(x, y, 0.0, 0.4, 1.0, 1.0, heading, LidarClass.CONSTRUCTION_CONE))
+    return out
+
+
 def _street_furniture(features, signals) -> list:
     """A pole with a sign at every stop sign; a pole with a traffic light at each stop line."""
     from mgtr_ref.scenario import StopSign
@@ -271,13 +290,16 @@ def _street_furniture(features, signals) -> list:
     return out
 
 
-def build_world(net, features, signals, works, rng, parks: bool = False) -> World:
+def build_world(net, features, signals, works, rng, parks: bool = False,
+                slow_zones=()) -> World:
     """The town's ground raster and static boxes (module docstring); ``works``: the
     (lane id, start, end) stretches of ``TrafficLog.works``. ``parks``: the blocks footpaths
-    cross are parks, without buildings near the paths and with lamp posts along them."""
+    cross are parks, without buildings near the paths and with lamp posts along them.
+    ``slow_zones``: ``TrafficLog.slow_zones``, kerb-side works traffic slows to pass."""
     origin, ground = ground_raster(net, features)
     rows = (_buildings(origin, ground, rng, parks) + _roadside(net, ground, origin, rng, works)
-            + _street_furniture(features, signals) + (_lamps(net) if parks else []))
+            + _street_furniture(features, signals) + (_lamps(net) if parks else [])
+            + [box for lane, a, b in slow_zones for box in _kerb_works(net.getLane(lane), a, b)])
     params = np.array([r[:7] for r in rows], np.float64).reshape(-1, 7)
     labels = np.array([r[7] for r in rows], np.uint8)
     return World(origin=origin, ground=ground, boxes=Boxes(params, labels))
