@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mgtr_ref.scenario import (Difficulty, ObjectType, RequiredPrediction, Scenario,
-                               SignalState, SignalStates, Tracks, feature_points)
+from mgtr_ref.scenario import (STATE_VELOCITY, STATE_XY, Difficulty, ObjectType,
+                               RequiredPrediction, Scenario, SignalState, SignalStates, Tracks,
+                               feature_points)
 from mgtr_ref.town.traffic import TrafficLog
 from mgtr_ref.town.womd_map import SignalTable
 
@@ -125,7 +126,8 @@ def cut_scenario(log: TrafficLog, index: MapIndex, table: SignalTable, start: in
         from scipy.spatial import cKDTree
 
         t = np.arange(1, STEPS - CURRENT)[None, :, None] * 0.1             # (1, 80, 1) s
-        straight = states[:, CURRENT, None, :2] + states[:, CURRENT, None, 7:9] * t
+        straight = (states[:, CURRENT, None, STATE_XY]
+                    + states[:, CURRENT, None, STATE_VELOCITY] * t)               # (A, 80, 2)
         gap = cKDTree(works_xy).query(straight.reshape(-1, 2))[0].reshape(len(states), -1)
         ahead = gap.min(1) < WORKS_AHEAD                                  # (A,)
         score = np.where(ahead & (score > 0), score + works_bonus, score)

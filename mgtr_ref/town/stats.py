@@ -24,7 +24,8 @@ from collections import Counter
 import numpy as np
 from matplotlib.path import Path as PolyPath
 
-from mgtr_ref.scenario import Crosswalk, LidarClass, ObjectType
+from mgtr_ref.scenario import (STATE_HEADING, STATE_VELOCITY, STATE_XY, Crosswalk, LidarClass,
+                               ObjectType)
 from mgtr_ref.town.traffic import STEP, TrafficLog
 
 WALKING = (LidarClass.SIDEWALK, LidarClass.WALKABLE, LidarClass.CURB)
@@ -202,22 +203,18 @@ def cv_misses(scene, track: int, config=None) -> bool:
     6.0 m) around the true position, in the true heading's frame, scaled by the current speed
     (0.5 below 1.4 m/s, 1 above 11 m/s, linear between). A track not valid at 8 s is no miss."""
     from mgtr_ref.metrics.config import CHALLENGE
+    from mgtr_ref.metrics.motion_metrics import _speed_scale
 
     config = config or CHALLENGE
     now, end = scene.current_time_index, scene.current_time_index + config.track_future_samples
     s, v = scene.tracks.states[track], scene.tracks.valid[track]
     if not (v[now] and v[end]):
         return False
-    predicted = s[now, :2] + s[now, 7:9] * config.track_future_samples * 0.1
-    error = predicted - s[end, :2]
-    c, n = np.cos(s[end, 6]), np.sin(s[end, 6])
+    velocity = s[now, STATE_VELOCITY]                                     # (2,)
+    error = s[now, STATE_XY] + velocity * config.track_future_samples * 0.1 - s[end, STATE_XY]
+    c, n = np.cos(s[end, STATE_HEADING]), np.sin(s[end, STATE_HEADING])
     lon, lat = error[0] * c + error[1] * n, -error[0] * n + error[1] * c
-    speed = float(np.hypot(*s[now, 7:9]))
-    lo, hi = config.speed_lower_bound, config.speed_upper_bound
-    scale = float(np.clip(config.speed_scale_lower + (config.speed_scale_upper
-                                                      - config.speed_scale_lower)
-                          * (speed - lo) / (hi - lo), config.speed_scale_lower,
-                          config.speed_scale_upper))
+    scale = float(_speed_scale(np.array([np.hypot(*velocity)]), config)[0])
     return bool(abs(lat) > config.lateral_miss_thresholds[-1] * scale
                 or abs(lon) > config.longitudinal_miss_thresholds[-1] * scale)
 
@@ -241,7 +238,7 @@ def lidar_explains(scene, track: int, trees: dict | None = None) -> str | None:
     now = scene.current_time_index
     s, v = scene.tracks.states[track], scene.tracks.valid[track]
     kind = int(scene.tracks.object_types[track])
-    future = s[now + 1:, :2][v[now + 1:]]
+    future = s[now + 1:, STATE_XY][v[now + 1:]]                          # (F, 2)
     if not len(future) or kind not in MAP_NEAR:
         return None
     mapped = trees["lanes"] if kind == ObjectType.VEHICLE else trees["map"]
@@ -262,8 +259,8 @@ def lidar_explains(scene, track: int, trees: dict | None = None) -> str | None:
     cones = trees["obstacles"]
     if cones is not None and kind != ObjectType.PEDESTRIAN:          # cones route road users
         t = np.arange(1, 81)[:, None] * 0.1
-        straight = s[now, :2] + s[now, 7:9] * t                           # (80, 2)
-        paths = np.r_[straight, future]
+        straight = s[now, STATE_XY] + s[now, STATE_VELOCITY] * t          # (80, 2)
+        paths = np.r_[straight, future]                                   # (80 + F, 2)
         if (cones.query(paths, distance_upper_bound=OBSTACLE_NEAR)[0] < np.inf).any():
             return "obstacle"
     return None

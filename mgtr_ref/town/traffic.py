@@ -187,6 +187,11 @@ CLOSED_TO = ["passenger", "truck", "bus", "bicycle", "delivery", "emergency", "t
              "motorcycle", "moped", "evehicle", "coach", "trailer"]   # SUMO vClasses
 
 
+def _roads_of(stretches) -> frozenset:
+    """The SUMO road (edge) ids of (lane id, start, end) stretches."""
+    return frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in stretches)
+
+
 def _road_closures(ls, net, count: int, rng,
                    busy: frozenset = frozenset()) -> list[tuple[str, float, float]]:
     """Roads closed to every vehicle for the whole run, both directions, sidewalks open: a
@@ -371,11 +376,9 @@ def simulate_traffic(net_path, net, demand: DemandSpec) -> TrafficLog:
     try:
         _add_types(ls)
         works = _works_zones(ls, net, demand.construction_zones, rng, demand.works_length)
-        closures = _road_closures(ls, net, demand.road_closures, rng,
-                                  frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in works))
-        closed = frozenset(lane.rsplit("_", 1)[0] for lane, _, _ in closures)
-        slow = _slow_zones(ls, net, demand.slow_zones, rng,
-                           closed | {lane.rsplit("_", 1)[0] for lane, _, _ in works})
+        closures = _road_closures(ls, net, demand.road_closures, rng, _roads_of(works))
+        closed = _roads_of(closures)
+        slow = _slow_zones(ls, net, demand.slow_zones, rng, closed | _roads_of(works))
         parked = _parked_cars(ls, net, demand.parked_cars, rng, closed)
         _schedule(ls, net, demand, rng, closed)
         works = works + closures
