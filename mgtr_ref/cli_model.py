@@ -60,8 +60,8 @@ def _data_files(data: list[str], flag: str = "--data") -> list:
 
 
 def _config(args, row: str | None = None):
-    """The ``--preset`` config, with ``--batch-size`` and the Table III row (``row``, else
-    ``--ablation``) applied."""
+    """The ``--preset`` config, with ``--batch-size``, ``--seed``, ``--decay-start-epoch``
+    and the Table III row (``row``, else ``--ablation``) applied."""
     from mgtr_ref.model.mgtr import PRESETS, ablation
 
     config = PRESETS[args.preset]()
@@ -69,6 +69,9 @@ def _config(args, row: str | None = None):
         config = replace(config, train=replace(config.train, batch_size=args.batch_size))
     if getattr(args, "seed", None) is not None:
         config = replace(config, train=replace(config.train, seed=args.seed))
+    if getattr(args, "decay_start_epoch", None) is not None:
+        config = replace(config, train=replace(config.train,
+                                               decay_start_epoch=args.decay_start_epoch))
     row = row or getattr(args, "ablation", None)
     return ablation(config, row) if row else config
 
@@ -292,6 +295,9 @@ def add_commands(sub) -> None:
             p.add_argument("--data", required=True, nargs="+", help=DATA_HELP)
             p.add_argument("--out", required=True, help="run directory")
             p.add_argument("--epochs", type=positive_int, help="override the preset's epochs")
+            p.add_argument("--decay-start-epoch", type=nonnegative_int, metavar="N",
+                           help="override the epoch the learning rate starts halving (the "
+                           "preset's is for its own epochs: small halves from 4 of 8)")
             p.add_argument("--batch-size", type=positive_int, metavar="N",
                            help="override the preset's batch: agent samples per step, over "
                            "all processes under torchrun")

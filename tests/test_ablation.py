@@ -138,6 +138,39 @@ def test_protocol_overrides_rename_and_configs_follow_rows():
     assert full.train.epochs == quick.epochs
 
 
+def test_more_epochs_keep_the_learning_rates_decayed_tail():
+    from mgtr_ref.ablation.protocol import PROTOCOLS
+    from mgtr_ref.training import learning_rate
+
+    quick = PROTOCOLS["quick"]
+    preset = quick.config("baseline", 0).train
+    longer = quick.with_epochs(16)
+    assert longer.name == "quick+custom" and longer.epochs == 16
+    tail = preset.epochs - preset.decay_start_epoch
+    config = longer.config("baseline", 0)
+    assert config.train.decay_start_epoch == 16 - tail
+    rates = [learning_rate(config, e) for e in range(16)]
+    assert rates[: 16 - tail] == [preset.learning_rate] * (16 - tail)
+    assert rates[-1] == learning_rate(quick.config("baseline", 0), preset.epochs - 1)
+    assert quick.with_epochs(16, decay_start_epoch=3).config("baseline", 0) \
+        .train.decay_start_epoch == 3
+    assert quick.with_epochs(None) is quick
+    assert quick.with_epochs(quick.epochs).decay_start_epoch is None
+    assert quick.with_epochs(1).decay_start_epoch == 0     # never before the first epoch
+
+
+def test_train_takes_the_decay_start_the_runner_passes():
+    import argparse
+
+    from mgtr_ref.cli_model import _config
+
+    args = argparse.Namespace(preset="small", batch_size=None, seed=None, ablation=None,
+                              decay_start_epoch=12)
+    assert _config(args).train.decay_start_epoch == 12
+    args.decay_start_epoch = None
+    assert _config(args).train.decay_start_epoch == 4       # small's own
+
+
 def _town_data(root: Path) -> Path:
     """The 16 sample-town scenes as a train split and as a test split (a test of the
     machinery, not of generalisation)."""
@@ -319,7 +352,11 @@ def test_training_commands_pass_torchrun_and_the_device_through(tmp_path):
     assert scored[scored.index("--threads") + 1] == "1"
     assert scored[scored.index("--sample-memory") + 1] == "1536"          # MiB
     assert "--sample-memory" not in one
-    assert "--val" not in one
+    assert "--val" not in one and "--decay-start-epoch" not in one
+    longer = _train_command(quick.with_epochs(16), "baseline", 1, [tmp_path / "t"],
+                            tmp_path / "run", tmp_path / "cache", "cpu", 1, "")
+    assert longer[longer.index("--epochs") + 1] == "16"
+    assert longer[longer.index("--decay-start-epoch") + 1] == "12"
     validated = _train_command(quick, "baseline", 1, [tmp_path / "t"], tmp_path / "run",
                                tmp_path / "cache", "cpu", 1, "", val_files=[tmp_path / "v"])
     at = validated.index("--val")

@@ -36,9 +36,13 @@ def _ablation(args) -> None:
     if args.out is None:
         raise ValueError("--out: required (the output folder of the runs and results)")
     check_device(args.device)
-    protocol = PROTOCOLS[args.protocol].with_overrides(
-        seeds=args.seeds, epochs=args.epochs, train_scenes=args.train_scenes,
-        test_scenes=args.test_scenes, val_scenes=args.val_scenes)
+    protocol = PROTOCOLS[args.protocol].with_epochs(
+        args.epochs, args.decay_start_epoch).with_overrides(
+        seeds=args.seeds, train_scenes=args.train_scenes, test_scenes=args.test_scenes,
+        val_scenes=args.val_scenes)
+    if protocol.decay_start_epoch is not None:
+        print(f"{protocol.epochs} epochs, the learning rate halving from epoch "
+              f"{protocol.decay_start_epoch}")
     results = run_ablation(protocol, args.out, data=args.data,
                            rows=tuple(args.rows or ABLATION_ROWS), device=args.device,
                            nproc=args.nproc, workers=args.workers, parallel=args.parallel,
@@ -128,7 +132,11 @@ def add_command(sub) -> None:
                    help="training processes per run (torchrun; 1: none)")
     p.add_argument("--workers", type=nonnegative_int, default=2,
                    help="worker processes for simulation and preprocessing")
-    p.add_argument("--epochs", type=positive_int, help="override the protocol's epochs")
+    p.add_argument("--epochs", type=positive_int, help="override the protocol's epochs (the "
+                   "learning rate's decayed tail keeps its length)")
+    p.add_argument("--decay-start-epoch", type=nonnegative_int,
+                   help="the epoch the learning rate starts halving (default: the preset's, "
+                        "moved with --epochs)")
     p.add_argument("--train-scenes", type=positive_int, help="override its training scenes")
     p.add_argument("--test-scenes", type=positive_int, help="override its test scenes")
     p.add_argument("--val-scenes", type=nonnegative_int,

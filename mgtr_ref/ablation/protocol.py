@@ -105,12 +105,30 @@ class Protocol:
     bootstrap_draws: int = 1000
     threads: int = 1            # torch threads of every run (see below): results depend on it
     val_scenes: int = 0         # validation scenes scored after every epoch (0: none)
+    decay_start_epoch: int | None = None  # epoch the learning rate starts halving (None:
+    #                                       the preset's; ``with_epochs`` moves it)
 
     def config(self, row: str, seed: int) -> MGTRConfig:
         """The model and training config of one run."""
         base = PRESETS[self.preset]()
         train = replace(base.train, epochs=self.epochs, seed=seed)
+        if self.decay_start_epoch is not None:
+            train = replace(train, decay_start_epoch=self.decay_start_epoch)
         return ablation(replace(base, train=train), row)
+
+    def with_epochs(self, epochs: int | None, decay_start_epoch: int | None = None
+                    ) -> "Protocol":
+        """A copy trained for ``epochs`` whose learning rate keeps its decayed tail: the
+        halving starts as many epochs before the end as it did (``small``'s 8 epochs halve
+        from epoch 4, so 16 epochs halve from 12), unless ``decay_start_epoch`` says when.
+        Only the number of epochs changed would leave ``quick`` at 16 epochs halving its rate
+        12 times, its last 12 epochs learning almost nothing."""
+        if epochs is None and decay_start_epoch is None:
+            return self
+        if decay_start_epoch is None and epochs != self.epochs:
+            start = self.config(ABLATION_ROWS[0], 0).train.decay_start_epoch
+            decay_start_epoch = max(0, start + epochs - self.epochs)
+        return self.with_overrides(epochs=epochs, decay_start_epoch=decay_start_epoch)
 
     def fixed(self) -> dict:
         """The fields every run of one output folder must share (all but the seeds)."""
@@ -139,7 +157,7 @@ PROTOCOLS = {
 
 # Fields added to Protocol after folders of runs were written, with the value those runs had:
 # a protocol.json without the field was made with it (``mgtr_ref.ablation.runner``).
-BEFORE_FIELD = {"val_scenes": 0}
+BEFORE_FIELD = {"val_scenes": 0, "decay_start_epoch": None}
 
 __all__ = ["ABLATION_ROWS", "BEFORE_FIELD", "PAPER_TABLE_III", "PROTOCOLS", "Protocol",
            "ROW_TITLES"]

@@ -171,6 +171,8 @@ def _train_command(protocol: Protocol, row: str, seed: int, train_files, run_dir
         command += ["--val", *map(str, val_files), "--val-scenes", str(protocol.val_scenes)]
     if threads:
         command += ["--threads", str(threads)]
+    if protocol.decay_start_epoch is not None:
+        command += ["--decay-start-epoch", str(protocol.decay_start_epoch)]
     if sample_memory is not None:                   # bytes -> the flag's MiB
         command += ["--sample-memory", str(sample_memory >> 20)]
     return command + ([f"--{mode}"] if mode else [])
