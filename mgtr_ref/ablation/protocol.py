@@ -20,7 +20,9 @@ Scenes come from the sample town (``mgtr-ref simulate``): the first ``train_scen
 nor test, score every run after every epoch (``train --val``): the learning curves of
 ``mgtr_ref.ablation.curves``, which show whether a row trained to a plateau. They choose
 nothing: the test scores are the last epoch's, never the best validation epoch's. The model
-is ``PRESETS[preset]`` with its epochs replaced, the Table III row applied
+is ``PRESETS[preset]`` with its epochs replaced (``ablation --epochs`` moves the learning
+rate's halving with them, so that its decayed tail keeps its length: ``Protocol.with_epochs``;
+``decay_start_epoch`` records it), the Table III row applied
 (``mgtr_ref.model.mgtr.ablation``) and the seed set (which draws the weights, the dropout and
 the batch order; the data stay the same). Every run is scored on the test split
 with the official metrics at its last epoch; there is no model selection on the test split.

@@ -181,7 +181,10 @@ def results_markdown(results: dict) -> str:
              f"the sample town"
              + (f", {p['val_scenes']} validation scenes" if p.get("val_scenes") else "")
              + f" (data seed {p['data_seed']}); model preset `{p['preset']}`, "
-             f"{p['epochs']} epoch(s), seeds {p['seeds']}",
+             f"{p['epochs']} epoch(s)"
+             + (f" (the learning rate halving from epoch {p['decay_start_epoch']})"
+                if p.get("decay_start_epoch") is not None else "")
+             + f", seeds {p['seeds']}",
              f"- scored: {results['scenes']} test scenes, {results['agents']} agents, official "
              f"metrics at the last epoch; {p['bootstrap_draws']} bootstrap draws",
              *_rule_lines(results)]
