@@ -262,11 +262,12 @@ def plot_results(results: dict, path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(13.5, 4.6))
     for ax, key, name in ((axes[0], "mAP/average", "average mAP"),
                           (axes[1], "mAP/pedestrian", "pedestrian mAP")):
-        _forest(ax, results, key, f"{name}: each step, protocol {results['protocol']['name']}"
-                f" ({seeds} seed{'s' * (seeds > 1)}, {results['scenes']} test scenes)")
+        _forest(ax, results, key, f"{name}: each step")
+    fig.suptitle(f"protocol {results['protocol']['name']}: {seeds} seed{'s' * (seeds > 1)}, "
+                 f"{results['scenes']} test scenes", fontsize=11)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8,
                frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1), w_pad=3)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97), w_pad=3)
     save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
