@@ -44,6 +44,8 @@ chapters:
           - file: results/lidar-control/p1-kinematic/results
           - file: results/lidar-control/p0-kinematic/results
           - file: results/lidar-control/p1-kinematic-scaled/results
+          - file: results/lidar-control/p1-16-epochs/results
+          - file: results/lidar-control/p0-16-epochs/results
   - file: deviations
   - file: reference
   - file: womd_metrics
