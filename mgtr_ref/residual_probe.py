@@ -49,6 +49,7 @@ from mgtr_ref.inputs.agent_polylines import (ACCELERATION, FUTURE_POSITION, HEAD
 from mgtr_ref.inputs.sample import Batch, collate, scene_samples
 from mgtr_ref.lidar_net.extractor import CLASS_SLICE
 from mgtr_ref.model.decoder import MEAN
+from mgtr_ref.model.local_attention import distances, smallest
 from mgtr_ref.model.losses import assign_modes
 from mgtr_ref.model.mgtr import MGTR
 
@@ -65,9 +66,9 @@ def _nearest_tokens(xy, ok, label, end) -> torch.Tensor:
     b = xy.shape[0]
     if not xy.shape[1]:
         return xy.new_zeros(b, NEAREST * 4)
-    d = torch.linalg.norm(xy - end[:, None], dim=-1).masked_fill(~ok, torch.inf)  # (B, N)
+    d = distances(end[:, None], xy)[:, 0].masked_fill(~ok, torch.inf)    # (B, N)
     count = min(NEAREST, xy.shape[1])
-    dist, index = torch.topk(d, count, dim=1, largest=False)              # (B, n)
+    dist, index = smallest(d, count)                # (B, n), ties to the lower index as the kNN
     rows = torch.arange(b)[:, None]
     found = torch.isfinite(dist)[..., None]                                # (B, n, 1)
     parts = torch.cat([xy[rows, index] - end[:, None], dist[..., None],

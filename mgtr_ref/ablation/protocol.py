@@ -128,7 +128,8 @@ class Protocol:
         if epochs is None and decay_start_epoch is None:
             return self
         if decay_start_epoch is None and epochs != self.epochs:
-            start = self.config(ABLATION_ROWS[0], 0).train.decay_start_epoch
+            start = (self.decay_start_epoch if self.decay_start_epoch is not None
+                     else PRESETS[self.preset]().train.decay_start_epoch)
             decay_start_epoch = max(0, start + epochs - self.epochs)
         return self.with_overrides(epochs=epochs, decay_start_epoch=decay_start_epoch)
 
